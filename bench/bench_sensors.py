@@ -170,6 +170,7 @@ def main() -> None:
         print(f"  {name:<10} {len(s):>7} samples at {s.rate_hz:6.1f} Hz")
     print(f"baseline: {label}; {note}")
     print(f"bulk sensor suite:      {t_bulk:7.2f} s  ratio {t_bulk / baseline:.4f}")
+    print(f"bulk sensor suite per 1 kHz physics step: {t_bulk / truth['t'].size * 1e6:.2f} us")
     print(f"streaming sensor suite: {t_stream:7.2f} s  ratio {t_stream / baseline:.4f} (5 s excerpt, scaled)")
 
 

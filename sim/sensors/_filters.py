@@ -37,32 +37,47 @@ if _HAVE_NUMBA:
                 y_prev[j] = yk
 
     @njit(cache=True, nogil=True)
+    def sos_step(sos, z, j, v):  # pragma: no cover - compiled
+        """One sample ``v`` of column ``j`` through the cascade (state ``z`` updated in place)."""
+        for s in range(sos.shape[0]):
+            out = sos[s, 0] * v + z[s, 0, j]
+            z[s, 0, j] = sos[s, 1] * v - sos[s, 4] * out + z[s, 1, j]
+            z[s, 1, j] = sos[s, 2] * v - sos[s, 5] * out
+            v = out
+        return v
+
+    @njit(cache=True, nogil=True)
     def _sos_kernel(x, sos, z, y):  # pragma: no cover - compiled
         n, m = x.shape
-        ns = sos.shape[0]
         for k in range(n):
             for j in range(m):
-                v = x[k, j]
-                for s in range(ns):
-                    out = sos[s, 0] * v + z[s, 0, j]
-                    z[s, 0, j] = sos[s, 1] * v - sos[s, 4] * out + z[s, 1, j]
-                    z[s, 1, j] = sos[s, 2] * v - sos[s, 5] * out
-                    v = out
-                y[k, j] = v
+                y[k, j] = sos_step(sos, z, j, x[k, j])
+
+
+if not _HAVE_NUMBA:  # pragma: no cover
+
+    def sos_step(sos, z, j, v):
+        """One sample ``v`` of column ``j`` through the cascade (state ``z`` updated in place)."""
+        for s in range(sos.shape[0]):
+            out = sos[s, 0] * v + z[s, 0, j]
+            z[s, 0, j] = sos[s, 1] * v - sos[s, 4] * out + z[s, 1, j]
+            z[s, 1, j] = sos[s, 2] * v - sos[s, 5] * out
+            v = out
+        return v
 
 
 def iir1(
     x: np.ndarray, b0: np.ndarray, b1: np.ndarray, a: np.ndarray, state: tuple[np.ndarray, np.ndarray]
 ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
     """First-order filter of the columns of ``x`` (n, m); ``state = (x_prev, y_prev)`` (m,) each."""
-    x = np.ascontiguousarray(x, dtype=np.float64)
+    x = np.asarray(x, dtype=np.float64)  # any strides: the kernel reads rows in place
     m = x.shape[1]
     b0 = np.broadcast_to(np.asarray(b0, dtype=np.float64), (m,)).copy()
     b1 = np.broadcast_to(np.asarray(b1, dtype=np.float64), (m,)).copy()
     a = np.broadcast_to(np.asarray(a, dtype=np.float64), (m,)).copy()
     x_prev, y_prev = state[0].copy(), state[1].copy()
     if _HAVE_NUMBA:
-        y = np.empty_like(x)
+        y = np.empty(x.shape)
         _iir1_kernel(x, b0, b1, a, x_prev, y_prev, y)
         return y, (x_prev, y_prev)
     from scipy.signal import lfilter  # pragma: no cover
@@ -76,10 +91,10 @@ def iir1(
 
 def sos_filter(x: np.ndarray, sos: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Biquad cascade ``sos`` (s, 6) over the columns of ``x`` (n, m); state ``z`` (s, 2, m)."""
-    x = np.ascontiguousarray(x, dtype=np.float64)
-    z = np.ascontiguousarray(z, dtype=np.float64).copy()
+    x = np.asarray(x, dtype=np.float64)  # any strides: the kernel reads rows in place
+    z = np.array(z, dtype=np.float64)  # a copy: the caller's state is left alone
     if _HAVE_NUMBA:
-        y = np.empty_like(x)
+        y = np.empty(x.shape)
         _sos_kernel(x, np.ascontiguousarray(sos, dtype=np.float64), z, y)
         return y, z
     from scipy.signal import sosfilt  # pragma: no cover

@@ -65,7 +65,7 @@ import numpy as np
 
 from flightlog import FieldSpec, Stream
 
-from ._math import cross
+from ._math import jit
 from .base import (
     ClockedSensorModel,
     TruthLike,
@@ -179,8 +179,40 @@ def anemometer_mounting(params: AnemometerParams) -> dict[str, Any]:
     }
 
 
-def true_channel_flow(truth: Mapping[str, np.ndarray], params: AnemometerParams) -> np.ndarray:
-    """``n_i . (V_a^B + omega x delta_i - u_i)`` (n, A) in m/s, before any sensor effect."""
+@jit
+def _channel_kernel(
+    va, omega, induced, rho, rho_std, rotor, positions, axes, omega_ref, density, out
+):  # pragma: no cover - compiled
+    """Per truth sample: channel flows (A), ``|u_i|`` (A), ``mean(s^2)``, ``mean(s^4)``; (n, 2A + 2).
+
+    Flow ``n_i . (V_a^B + omega x delta_i - u_i)``, times ``rho / rho_std`` with ``density``;
+    ``s = Omega / Omega_ref`` over the four rotors (module docstring).
+    """
+    a = positions.shape[0]
+    for k in range(out.shape[0]):
+        ox, oy, oz = omega[k, 0], omega[k, 1], omega[k, 2]
+        for i in range(a):
+            dx, dy, dz = positions[i, 0], positions[i, 1], positions[i, 2]
+            ux, uy, uz = induced[k, i, 0], induced[k, i, 1], induced[k, i, 2]
+            rx = va[k, 0] + (oy * dz - oz * dy) - ux
+            ry = va[k, 1] + (oz * dx - ox * dz) - uy
+            rz = va[k, 2] + (ox * dy - oy * dx) - uz
+            f = rx * axes[i, 0] + ry * axes[i, 1] + rz * axes[i, 2]
+            if density:
+                f = f * (rho[k] / rho_std)
+            out[k, i] = f
+            out[k, a + i] = np.sqrt(ux * ux + uy * uy + uz * uz)
+        m2 = 0.0
+        m4 = 0.0
+        for j in range(4):
+            s2 = (rotor[k, j] / omega_ref) ** 2
+            m2 += s2
+            m4 += s2 * s2
+        out[k, 2 * a] = m2 / 4.0
+        out[k, 2 * a + 1] = m4 / 4.0
+
+
+def _channel_features(truth: Mapping[str, np.ndarray], params: AnemometerParams, density: bool) -> np.ndarray:
     a = params.n_sensors
     omega = truth_field(truth, "angular_velocity", (3,), "anemometer", default=0.0)
     if "air_velocity" in truth:
@@ -193,13 +225,23 @@ def true_channel_flow(truth: Mapping[str, np.ndarray], params: AnemometerParams)
         wind = truth_field(truth, "wind", (3,), "anemometer", default=0.0)
         va = rotate(q, v - wind, inverse=True)
     induced = truth_field(truth, "induced_flow", (a, 3), "anemometer", default=0.0)
-    out = np.empty((omega.shape[0], a))
-    for i in range(a):
-        delta = np.asarray(params.positions_frd[i], dtype=np.float64)
-        axis = np.asarray(params.axes_frd[i], dtype=np.float64)
-        rel = va + cross(omega, np.broadcast_to(delta, omega.shape)) - induced[:, i, :]
-        out[:, i] = rel[:, 0] * axis[0] + rel[:, 1] * axis[1] + rel[:, 2] * axis[2]
+    if density:
+        rho = truth_field(truth, "air_density", (), "anemometer", default=params.standard_density_kg_m3)
+    else:
+        rho = np.empty(0)
+    rotor = truth_field(truth, "rotor_speed", (4,), "anemometer", default=0.0)
+    out = np.empty((omega.shape[0], 2 * a + 2))
+    _channel_kernel(
+        va, omega, induced, rho, params.standard_density_kg_m3, rotor,
+        np.asarray(params.positions_frd, dtype=np.float64), np.asarray(params.axes_frd, dtype=np.float64),
+        params.omega_ref_rad_s, density, out,
+    )  # fmt: skip
     return out
+
+
+def true_channel_flow(truth: Mapping[str, np.ndarray], params: AnemometerParams) -> np.ndarray:
+    """``n_i . (V_a^B + omega x delta_i - u_i)`` (n, A) in m/s, before any sensor effect."""
+    return _channel_features(truth, params, density=False)[:, : params.n_sensors]
 
 
 class AnemometerModel(ClockedSensorModel):
@@ -234,20 +276,7 @@ class AnemometerModel(ClockedSensorModel):
         self._lag_state: tuple[np.ndarray, np.ndarray] | None = None
 
     def _features(self, truth: Mapping[str, np.ndarray]) -> np.ndarray:
-        p = self.params
-        a = p.n_sensors
-        flow = true_channel_flow(truth, p)
-        if p.density:
-            rho = truth_field(truth, "air_density", (), "anemometer", default=p.standard_density_kg_m3)
-            flow = flow * (rho / p.standard_density_kg_m3)[:, None]
-        induced = truth_field(truth, "induced_flow", (a, 3), "anemometer", default=0.0)
-        u_mag = np.sqrt(induced[..., 0] ** 2 + induced[..., 1] ** 2 + induced[..., 2] ** 2)
-        omega = truth_field(truth, "rotor_speed", (4,), "anemometer", default=0.0)
-        s2 = (omega / p.omega_ref_rad_s) ** 2
-        mean_s2 = (s2[:, 0] + s2[:, 1] + s2[:, 2] + s2[:, 3]) / 4.0
-        s4 = s2 * s2
-        mean_s4 = (s4[:, 0] + s4[:, 1] + s4[:, 2] + s4[:, 3]) / 4.0
-        return np.concatenate([flow, u_mag, mean_s2[:, None], mean_s4[:, None]], axis=1)
+        return _channel_features(truth, self.params, density=self.params.density)
 
     def _internal(self, t: np.ndarray, x: np.ndarray, w: np.ndarray) -> np.ndarray:
         if not self.params.lag:
@@ -260,7 +289,8 @@ class AnemometerModel(ClockedSensorModel):
             self._lag_state = (flow[0].copy(), flow[0].copy())
         b0, b1, alpha = self._lag_coeffs
         y, self._lag_state = iir1(flow, b0, b1, alpha, self._lag_state)
-        return np.concatenate([y, x[:, a:]], axis=1)
+        x[:, :a] = y  # x is this call's own interpolated array
+        return x
 
     def noise_std(self, u_mag: np.ndarray, mean_s2: np.ndarray, mean_s4: np.ndarray) -> np.ndarray:
         """Heteroscedastic noise standard deviation (n, A) in m/s (module docstring)."""

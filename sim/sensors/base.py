@@ -40,13 +40,24 @@ import numpy as np
 from flightlog import FieldSpec, Flight, Stream
 from flightlog.errors import MissingStreamError, ValidationError
 
-from ._math import slerp
+from ._math import jit, slerp
 from .clock import ClockParams, last_index_at_or_before
 
 TruthLike = Flight | Stream | Mapping[str, Any]
 
 
 # ---------------------------------------------------------------------------------------- truth
+class _TruthArrays(dict):
+    """The dict :func:`truth_arrays` returns; remembers which fields were found finite, so that
+    the models sharing one truth (the suite) check each field once."""
+
+    finite: set[str]
+
+    def __init__(self, *args: Any):
+        super().__init__(*args)
+        self.finite = set()
+
+
 def truth_arrays(truth: TruthLike) -> dict[str, np.ndarray]:
     """The truth as ``{"t": (n,), field: (n, ...)}`` float arrays, from a Flight, Stream or dict.
 
@@ -56,16 +67,16 @@ def truth_arrays(truth: TruthLike) -> dict[str, np.ndarray]:
     if isinstance(truth, Flight):
         truth = truth["truth"]
     if isinstance(truth, Stream):
-        out = {"t": truth.t}
+        out = _TruthArrays({"t": truth.t})
         out.update(truth.fields)
         return out
     if not isinstance(truth, Mapping):
         raise ValidationError(f"truth must be a Flight, a Stream or a mapping, got {type(truth).__name__}")
     if "t" not in truth:
         raise MissingStreamError(f"truth: has no time 't' (has {sorted(truth)})")
-    out = {k: np.asarray(v) for k, v in truth.items()}
+    out = _TruthArrays((k, np.asarray(v)) for k, v in truth.items())
     if out["t"].ndim == 0:  # one sample given without its leading axis
-        out = {k: v[None, ...] for k, v in out.items()}
+        out = _TruthArrays((k, v[None, ...]) for k, v in out.items())
     t = np.asarray(out["t"], dtype=np.float64)
     if t.ndim != 1 or t.size == 0:
         raise ValidationError(f"truth: time 't' must be 1-D and non-empty, got shape {t.shape}")
@@ -106,8 +117,14 @@ def truth_field(
         raise ValidationError(
             f"truth field '{name}': has shape {arr.shape}, the {model} model needs {want} with n = {n}"
         )
-    if not np.isfinite(arr).all():
-        raise ValidationError(f"truth field '{name}': has non-finite values (needed by the {model} model)")
+    checked = getattr(truth, "finite", None)
+    if checked is None or name not in checked:
+        if not np.isfinite(arr).all():
+            raise ValidationError(
+                f"truth field '{name}': has non-finite values (needed by the {model} model)"
+            )
+        if checked is not None and arr is truth[name]:
+            checked.add(name)
     return arr
 
 
@@ -138,7 +155,7 @@ class GaussMarkov:
         self._phi = np.repeat(phi, self.n_channels)  # column p * C + c
         self._gain = (self.sigmas * np.sqrt(1.0 - phi**2)[:, None]).reshape(-1)
         b_prev = self.sigmas * np.asarray(initial_normals, dtype=np.float64).reshape(self.sigmas.shape)
-        self._state = (np.zeros(self.n_drive), b_prev.reshape(-1).copy())
+        self._state = b_prev.reshape(-1).copy()  # b[k-1] per column p * C + c
 
     @property
     def n_drive(self) -> int:
@@ -146,14 +163,24 @@ class GaussMarkov:
 
     def step(self, w: np.ndarray) -> np.ndarray:
         """Bias samples (n, n_channels) for drive rows ``w`` (n, n_drive)."""
-        from ._filters import iir1
-
-        y, self._state = iir1(w * self._gain, 1.0, 0.0, self._phi, self._state)
-        c = self.n_channels
-        out = y[:, 0:c].copy()
-        for p in range(1, self.n_poles):
-            out = out + y[:, p * c : (p + 1) * c]
+        out = np.empty((w.shape[0], self.n_channels))
+        _gauss_markov_kernel(np.asarray(w, dtype=np.float64), self._gain, self._phi, self._state, out)
         return out
+
+
+@jit
+def _gauss_markov_kernel(w, gain, phi, state, out):  # pragma: no cover - compiled
+    """``b[k] = phi b[k-1] + gain w[k]`` per column (state updated in place), summed over poles."""
+    c_n = out.shape[1]
+    n_poles = state.shape[0] // c_n
+    for k in range(w.shape[0]):
+        for j in range(state.shape[0]):
+            state[j] = w[k, j] * gain[j] + phi[j] * state[j]
+        for c in range(c_n):
+            acc = state[c]
+            for p in range(1, n_poles):
+                acc = acc + state[p * c_n + c]
+            out[k, c] = acc
 
 
 def flicker_poles(tau_min_s: float, tau_max_s: float, poles_per_decade: float) -> tuple[np.ndarray, float]:
@@ -201,6 +228,47 @@ class SensorResult:
 
 
 FeatureGroup = tuple[str, int, int]  # (interpolation mode, first column, end column)
+
+
+_MODES = {"linear": 0, "hold": 1, "quat": 2}
+
+
+@jit
+def _interp_kernel(th, fh, r, modes, out, ia, ib):  # pragma: no cover - compiled
+    """Truth ``(th, fh)`` at the increasing instants ``r`` (module docstring's rules).
+
+    Writes the ``linear`` (mode 0) and ``hold`` (mode 1) columns of ``out`` and, for every
+    instant, the segment ``ia``, ``ib`` it falls in (``ia == ib == 0`` before the first sample),
+    from which the caller interpolates the ``quat`` (mode 2) columns.
+    """
+    n = th.shape[0]
+    idx = 0  # numpy.searchsorted(th, r[k], "left"), walked forward since r increases
+    for k in range(r.shape[0]):
+        rk = r[k]
+        if k > 0 and rk < r[k - 1]:
+            idx = 0
+        while idx < n and th[idx] < rk:
+            idx += 1
+        i_b = min(idx, n - 1)
+        i_a = max(i_b - 1, 0)
+        ia[k] = i_a
+        ib[k] = i_b
+        if idx == 0:
+            for c in range(fh.shape[1]):
+                out[k, c] = fh[0, c]
+            continue
+        ta = th[i_a]
+        tb = th[i_b]
+        span = tb - ta
+        for c in range(fh.shape[1]):
+            fa = fh[i_a, c]
+            fb = fh[i_b, c]
+            if modes[c] == 0:
+                out[k, c] = (fb - fa) / span * (rk - ta) + fa
+            elif modes[c] == 1:
+                out[k, c] = fb if rk == tb else fa
+            else:
+                out[k, c] = 0.0
 
 
 class ClockedSensorModel:
@@ -254,6 +322,7 @@ class ClockedSensorModel:
         self._t_hist = np.empty(0)
         self._f_hist: np.ndarray | None = None
         self._block: np.ndarray | None = None  # last m-1 internal rows (mean decimation)
+        self._modes: np.ndarray | None = None  # interpolation mode per feature column
 
     def _features(self, truth: Mapping[str, np.ndarray]) -> np.ndarray:
         """Per-truth-sample quantities to interpolate, (n, k); elementwise only."""
@@ -335,11 +404,14 @@ class ClockedSensorModel:
         x = self._interpolate(stamps - self.latency_s)
         w = self._rng_internal.standard_normal((j.size, self.n_internal_noise))
         y = np.asarray(self._internal(stamps, x, w), dtype=np.float64)
-        is_out = (j >= 0) & (j % self.m == 0)
+        # output rows: the internal samples j >= 0 with j % m == 0, i.e. j = j_out, j_out + m, ...
+        j_out = max(int(j[0]), 0)
+        j_out += -j_out % self.m
+        is_out = np.arange(j_out - int(j[0]), j.size, self.m)  # their rows in y
         if self.decimation == "mean" and self.m > 1:
             rows = y if self._block is None else np.concatenate([self._block, y], axis=0)
             offset = rows.shape[0] - y.shape[0]
-            pos = np.flatnonzero(is_out) + offset
+            pos = is_out + offset
             acc = rows[pos - (self.m - 1)]
             for i in range(1, self.m):
                 acc = acc + rows[pos - (self.m - 1) + i]
@@ -356,26 +428,26 @@ class ClockedSensorModel:
         return SensorChunk(t_out, fields, truth)
 
     def _interpolate(self, r: np.ndarray) -> np.ndarray:
-        th, fh = self._t_hist, self._f_hist
-        idx = np.searchsorted(th, r, side="left")
-        before = idx == 0
-        ib = np.minimum(idx, th.size - 1)
-        ia = np.maximum(ib - 1, 0)
-        ta, tb = th[ia], th[ib]
-        span = np.where(before, 1.0, tb - ta)
+        fh = self._f_hist
+        if self._modes is None:
+            self._modes = np.zeros(fh.shape[1], dtype=np.int64)
+            for mode, c0, c1 in self.feature_groups:
+                if mode not in _MODES:  # pragma: no cover - configuration error
+                    raise ValidationError(f"{self.sensor}: unknown interpolation {mode!r}")
+                self._modes[c0:c1] = _MODES[mode]
         out = np.empty((r.size, fh.shape[1]))
+        ia = np.empty(r.size, dtype=np.int64)
+        ib = np.empty(r.size, dtype=np.int64)
+        _interp_kernel(self._t_hist, fh, r, self._modes, out, ia, ib)
         for mode, c0, c1 in self.feature_groups:
-            fa, fb = fh[ia, c0:c1], fh[ib, c0:c1]
-            if mode == "linear":
-                v = (fb - fa) / span[:, None] * (r - ta)[:, None] + fa
-            elif mode == "hold":
-                v = np.where((r == tb)[:, None], fb, fa)
-            elif mode == "quat":
+            if mode == "quat":
+                th = self._t_hist
+                ta, tb = th[ia], th[ib]
+                before = ia == ib  # only before the first sample (times strictly increase)
+                span = np.where(before, 1.0, tb - ta)
                 s = np.clip((r - ta) / span, 0.0, 1.0)
-                v = slerp(fa, fb, s)
-            else:  # pragma: no cover - configuration error
-                raise ValidationError(f"{self.sensor}: unknown interpolation {mode!r}")
-            out[:, c0:c1] = np.where(before[:, None], fh[0, c0:c1], v)
+                v = slerp(fh[ia, c0:c1], fh[ib, c0:c1], s)
+                out[:, c0:c1] = np.where(before[:, None], fh[0, c0:c1], v)
         return out
 
     def _trim_history(self) -> None:

@@ -53,7 +53,8 @@ import numpy as np
 
 from flightlog import FieldSpec, Stream
 
-from ._math import cross, matvec, rotate
+from ._filters import sos_step
+from ._math import cross, jit, rotate, sincos
 from .base import (
     ClockedSensorModel,
     GaussMarkov,
@@ -148,6 +149,85 @@ def _butter2_sos(cutoff_hz: float, fs_hz: float) -> np.ndarray:
     return butter(2, cutoff_hz, btype="low", fs=fs_hz, output="sos")
 
 
+@jit
+def _imu_internal_kernel(
+    x, w, prm, sw, ph_cos, ph_sin, amp, ma, mg, bias0, psi, omega_prev, sos_a, sos_g, zi_a, zi_g, z_a, z_g,
+    init, out,
+):  # pragma: no cover - compiled  # fmt: skip
+    """Internal-clock stage of the IMU before its low-pass, one row per internal sample.
+
+    ``x`` (n, 10): specific force, angular rate, rotor speeds; ``w`` (n, 12): noise drive (6),
+    broadband vibration drive (6). ``psi`` / ``omega_prev`` (4,): rotor angles and speeds carried
+    between calls (updated in place). Writes ``out`` (n, 6): accel then gyro.
+
+    Vibration: rotor angle ``psi_i += (Omega_i[k-1] + Omega_i[k]) / 2 dt`` (trapezoid), tones
+    ``s_i^2 [A1 sin(psi_i + phi_1) + A2 sin(n_b psi_i + phi_2)]``, ``s_i = Omega_i / Omega_ref``,
+    with ``sin(a + phi) = sin a cos phi + cos a sin phi`` (one :func:`sincos` per angle), summed
+    over the rotors, plus the broadband term ``mean_i(s_i^2) B w``. Then ``M (f + v) + b_0``,
+    white noise, clipping, quantisation and the low-pass (module docstring): Butterworth sections
+    ``sos_a`` / ``sos_g`` with states ``z_a`` / ``z_g`` (s, 2, 3), started in steady state on the
+    first sample when ``init`` (``zi`` the state at rest on a unit input).
+    """
+    dt, omega_ref, n_blades = prm[0], prm[1], prm[2]
+    noise_a, noise_g, range_a, range_g, res_a, res_g = prm[3], prm[4], prm[5], prm[6], prm[7], prm[8]
+    vib_on, noise_on, clip_on, quant_on = sw[0] != 0, sw[1] != 0, sw[2] != 0, sw[3] != 0
+    lowpass = sw[4] != 0
+    vib = np.zeros(6)
+    v = np.empty(6)
+    ang = np.empty(8)  # psi_i, then n_b psi_i
+    sin_a = np.empty(8)
+    cos_a = np.empty(8)
+    for k in range(x.shape[0]):
+        for r in range(4):
+            om = x[k, 6 + r]
+            psi[r] = psi[r] + 0.5 * (omega_prev[r] + om) * dt
+            omega_prev[r] = om
+            ang[r] = psi[r]
+            ang[4 + r] = n_blades * psi[r]
+        if vib_on:
+            for j in range(8):
+                sin_a[j], cos_a[j] = sincos(ang[j])
+            for a in range(6):
+                vib[a] = 0.0
+            mean_s2 = 0.0
+            for r in range(4):
+                s2 = (x[k, 6 + r] / omega_ref) ** 2
+                mean_s2 += s2
+                s1, c1, sn, cn = sin_a[r], cos_a[r], sin_a[4 + r], cos_a[4 + r]
+                for a in range(6):
+                    tone1 = s1 * ph_cos[r, 0, a] + c1 * ph_sin[r, 0, a]
+                    tone2 = sn * ph_cos[r, 1, a] + cn * ph_sin[r, 1, a]
+                    vib[a] += s2 * (amp[0, a] * tone1 + amp[1, a] * tone2)
+            mean_s2 = mean_s2 / 4.0
+            for a in range(6):
+                v[a] = x[k, a] + (vib[a] + mean_s2 * amp[2, a] * w[k, 6 + a])
+        else:
+            for a in range(6):
+                v[a] = x[k, a]
+        for i in range(3):
+            acc = ma[i, 0] * v[0] + ma[i, 1] * v[1] + ma[i, 2] * v[2] + bias0[i]
+            gyr = mg[i, 0] * v[3] + mg[i, 1] * v[4] + mg[i, 2] * v[5] + bias0[3 + i]
+            if noise_on:
+                acc = acc + noise_a * w[k, i]
+                gyr = gyr + noise_g * w[k, 3 + i]
+            if clip_on:
+                acc = min(max(acc, -range_a), range_a)
+                gyr = min(max(gyr, -range_g), range_g)
+            if quant_on:
+                acc = np.rint(acc / res_a) * res_a
+                gyr = np.rint(gyr / res_g) * res_g
+            if lowpass:
+                if k == 0 and init:  # filters start in steady state on the first sample
+                    for s in range(sos_a.shape[0]):
+                        for h in range(2):
+                            z_a[s, h, i] = zi_a[s, h] * acc
+                            z_g[s, h, i] = zi_g[s, h] * gyr
+                acc = sos_step(sos_a, z_a, i, acc)
+                gyr = sos_step(sos_g, z_g, i, gyr)
+            out[k, i] = acc
+            out[k, 3 + i] = gyr
+
+
 class ImuModel(ClockedSensorModel):
     """Streaming and bulk IMU model; stream ``imu`` with ``accel`` (m/s^2) and ``gyro`` (rad/s)."""
 
@@ -201,9 +281,44 @@ class ImuModel(ClockedSensorModel):
         f_int = p.clock.rate_hz * p.oversample
         self._sos_a = _butter2_sos(p.accel_cutoff_hz, f_int)
         self._sos_g = _butter2_sos(p.gyro_cutoff_hz, f_int)
-        self._zi_a: np.ndarray | None = None
-        self._zi_g: np.ndarray | None = None
+        from scipy.signal import sosfilt_zi
+
+        self._zi_unit_a = sosfilt_zi(self._sos_a)  # state at rest on a unit input, (s, 2)
+        self._zi_unit_g = sosfilt_zi(self._sos_g)
+        self._z_a = np.zeros((self._sos_a.shape[0], 2, 3))  # filter states, set on the first sample
+        self._z_g = np.zeros((self._sos_g.shape[0], 2, 3))
         self._omega_prev: np.ndarray | None = None
+        # constants of the compiled internal stage (_imu_internal_kernel)
+        sqrt_fs = np.sqrt(1.0 / self.dt_internal)
+        self._prm = np.array(
+            [
+                self.dt_internal,
+                p.omega_ref_rad_s,
+                float(p.n_blades),
+                p.accel_noise_density * sqrt_fs,
+                p.gyro_noise_density * sqrt_fs,
+                p.accel_range_mps2,
+                p.gyro_range_rad_s,
+                p.accel_resolution_mps2,
+                p.gyro_resolution_rad_s,
+            ]
+        )
+        self._switches = np.array(
+            [p.vibration, p.noise, p.clipping, p.quantisation, p.lowpass], dtype=np.int64
+        )
+        self._vib = (
+            np.cos(self.vib_phase),
+            np.sin(self.vib_phase),
+            np.array(
+                [
+                    np.concatenate([p.accel_vibration_rotor_mps2, p.gyro_vibration_rotor_rad_s]),
+                    np.concatenate([p.accel_vibration_blade_mps2, p.gyro_vibration_blade_rad_s]),
+                    np.concatenate([p.accel_vibration_broadband_mps2, p.gyro_vibration_broadband_rad_s]),
+                ],
+                dtype=np.float64,
+            ),
+        )
+        self._bias0 = np.concatenate([self.accel_turn_on, self.gyro_turn_on])
 
     # ------------------------------------------------------------------------------- stages
     def _features(self, truth: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -212,59 +327,17 @@ class ImuModel(ClockedSensorModel):
         rotor = truth_field(truth, "rotor_speed", (4,), "imu", default=0.0)
         return np.concatenate([f, omega, rotor], axis=1)
 
-    def _vibration(self, rotor: np.ndarray, w_bb: np.ndarray) -> np.ndarray:
-        """Vibration (n, 6) [accel xyz, gyro xyz] from rotor speeds on the internal clock."""
-        p = self.params
-        if self._omega_prev is None:
-            self._omega_prev = rotor[0].copy()
-        prev = np.concatenate([self._omega_prev[None, :], rotor[:-1]], axis=0)
-        incr = 0.5 * (prev + rotor) * self.dt_internal
-        psi = np.cumsum(np.concatenate([self._psi[None, :], incr], axis=0), axis=0)[1:]
-        self._psi = psi[-1].copy()
-        self._omega_prev = rotor[-1].copy()
-        if not p.vibration:  # the rotor angles still advance, so switching it on later is consistent
-            return np.zeros((rotor.shape[0], 6))
-        s2 = (rotor / p.omega_ref_rad_s) ** 2
-        amp1 = np.concatenate([p.accel_vibration_rotor_mps2, p.gyro_vibration_rotor_rad_s])
-        amp2 = np.concatenate([p.accel_vibration_blade_mps2, p.gyro_vibration_blade_rad_s])
-        # (n, rotor, axis): s_i^2 [A1 sin(psi_i + phi_1) + A2 sin(n_b psi_i + phi_2)]
-        tones = s2[:, :, None] * (
-            amp1 * np.sin(psi[:, :, None] + self.vib_phase[None, :, 0, :])
-            + amp2 * np.sin(p.n_blades * psi[:, :, None] + self.vib_phase[None, :, 1, :])
-        )
-        out = tones[:, 0] + tones[:, 1] + tones[:, 2] + tones[:, 3]
-        mean_s2 = (s2[:, 0] + s2[:, 1] + s2[:, 2] + s2[:, 3]) / 4.0
-        bb = np.concatenate([p.accel_vibration_broadband_mps2, p.gyro_vibration_broadband_rad_s])
-        return out + mean_s2[:, None] * bb * w_bb
-
     def _internal(self, t: np.ndarray, x: np.ndarray, w: np.ndarray) -> np.ndarray:
-        p = self.params
-        f, omega, rotor = x[:, 0:3], x[:, 3:6], x[:, 6:10]
-        vib = self._vibration(rotor, w[:, 6:12])
-        if p.vibration:
-            f = f + vib[:, 0:3]
-            omega = omega + vib[:, 3:6]
-        acc = matvec(self.accel_matrix, f) + self.accel_turn_on
-        gyr = matvec(self.gyro_matrix, omega) + self.gyro_turn_on
-        if p.noise:
-            sqrt_fs = np.sqrt(1.0 / self.dt_internal)
-            acc = acc + p.accel_noise_density * sqrt_fs * w[:, 0:3]
-            gyr = gyr + p.gyro_noise_density * sqrt_fs * w[:, 3:6]
-        if p.clipping:
-            acc = np.clip(acc, -p.accel_range_mps2, p.accel_range_mps2)
-            gyr = np.clip(gyr, -p.gyro_range_rad_s, p.gyro_range_rad_s)
-        if p.quantisation:
-            acc = np.round(acc / p.accel_resolution_mps2) * p.accel_resolution_mps2
-            gyr = np.round(gyr / p.gyro_resolution_rad_s) * p.gyro_resolution_rad_s
-        if p.lowpass:
-            from ._filters import sos_filter, sos_steady_state
-
-            if self._zi_a is None:  # filters start in steady state on the first sample
-                self._zi_a = sos_steady_state(self._sos_a, acc[0])
-                self._zi_g = sos_steady_state(self._sos_g, gyr[0])
-            acc, self._zi_a = sos_filter(acc, self._sos_a, self._zi_a)
-            gyr, self._zi_g = sos_filter(gyr, self._sos_g, self._zi_g)
-        return np.concatenate([acc, gyr], axis=1)
+        init = self._omega_prev is None
+        if init:
+            self._omega_prev = np.ascontiguousarray(x[0, 6:10], dtype=np.float64)
+        out = np.empty((x.shape[0], 6))
+        _imu_internal_kernel(
+            x, w, self._prm, self._switches, *self._vib, self.accel_matrix, self.gyro_matrix,
+            self._bias0, self._psi, self._omega_prev, self._sos_a, self._sos_g, self._zi_unit_a,
+            self._zi_unit_g, self._z_a, self._z_g, init, out,
+        )  # fmt: skip
+        return out
 
     def _output(self, t, y, w):
         p = self.params
