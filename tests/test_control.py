@@ -676,3 +676,171 @@ def test_attitude_loop_on_the_simulator_tracks_a_roll_step():
     t, roll = log[:, 0], log[:, 4]
     assert roll.max() < 0.3 * 1.05
     assert np.all(np.abs(roll[t > 1.0] - 0.3) < 0.02 * 0.3)
+
+
+# ------------------------------------------------------------------------------------------ compiled cores
+def _compiled_model():
+    """A small rigid-body quadrotor as an @njit step (state: p, v, q, w), shared by both drivers."""
+    from numba import njit
+
+    @njit
+    def model_step(x, cmd, dt):  # pragma: no cover - compiled
+        t_max, mass, k_q = 5.0, 0.5, 0.016
+        rx = (0.075, -0.075, 0.075, -0.075)
+        ry = (0.075, -0.075, -0.075, 0.075)
+        spin = (1.0, 1.0, -1.0, -1.0)
+        inertia = (1.47e-3, 1.54e-3, 2.04e-3)
+        f = 0.0
+        tau = np.zeros(3)
+        for i in range(4):
+            c = min(max(cmd[i], 0.0), 1.0)
+            thrust = t_max * c * c if c >= 0.08 else 0.0
+            f += thrust
+            tau[0] += -ry[i] * thrust
+            tau[1] += rx[i] * thrust
+            tau[2] += spin[i] * k_q * thrust
+        qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+        ez = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
+        acc = np.empty(3)
+        for j in range(3):
+            acc[j] = (G if j == 2 else 0.0) - f / mass * ez[j] - 0.05 * x[3 + j]
+        vz_new = x[5] + acc[2] * dt
+        if x[2] + vz_new * dt >= -0.08 and vz_new >= 0.0:
+            x[2] = -0.08
+            x[3:6] = 0.0
+            x[10:13] = 0.0
+            yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+            x[6], x[7], x[8], x[9] = math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)
+            return
+        for j in range(3):
+            x[3 + j] += acc[j] * dt
+            x[j] += x[3 + j] * dt
+        wx, wy, wz = x[10], x[11], x[12]
+        x[10] += (tau[0] - (inertia[2] - inertia[1]) * wy * wz) / inertia[0] * dt
+        x[11] += (tau[1] - (inertia[0] - inertia[2]) * wz * wx) / inertia[1] * dt
+        x[12] += (tau[2] - (inertia[1] - inertia[0]) * wx * wy) / inertia[2] * dt
+        dw = 0.5 * (-qx * wx - qy * wy - qz * wz) * dt
+        dx = 0.5 * (qw * wx + qy * wz - qz * wy) * dt
+        dy = 0.5 * (qw * wy - qx * wz + qz * wx) * dt
+        dz = 0.5 * (qw * wz + qx * wy - qy * wx) * dt
+        qw, qx, qy, qz = qw + dw, qx + dx, qy + dy, qz + dz
+        n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        x[6], x[7], x[8], x[9] = qw / n, qx / n, qy / n, qz / n
+
+    return model_step
+
+
+@pytest.fixture(scope="module")
+def compiled_flight():
+    """The cores driven from an @njit loop over vehicles and steps (as the compiled simulation does)."""
+    from numba import njit
+
+    from sim.control import core
+
+    model_step = _compiled_model()
+
+    @njit
+    def fly(blob, cs, x, sps, ev_step, ev_kind, ev_val, n_steps, cmds, modes, ps):  # pragma: no cover
+        cmd = np.zeros(4)
+        for k in range(n_steps):
+            for i in range(cs.shape[0]):
+                for j in range(ev_step.shape[1]):
+                    if ev_step[i, j] == k:
+                        core.request(blob, cs[i], ev_kind[i, j], ev_val[i, j])
+                xi = x[i]
+                modes[i, k] = core.controller_step(
+                    blob, cs[i], xi[0:3], xi[3:6], xi[6:10], xi[10:13], sps[i], cmd
+                )
+                model_step(xi, cmd, 1e-3)
+                cmds[i, k] = cmd
+                ps[i, k] = xi[0:3]
+
+    params = ControllerParams()
+    hover = 0.5 * 9.80665 / 20.0
+    blob = core.pack_controller(params, 1000.0, hover)
+    nan = math.nan
+    sps = np.array(
+        [
+            [0.0, 0.0, -1.0, nan, nan, nan, nan, nan, nan, 0.0, nan],
+            [0.5, -0.3, -1.5, nan, nan, nan, nan, nan, nan, 0.6, nan],
+        ]
+    )
+    ev_step = np.array([[200, 1500, 9000], [300, 1800, 9500]])
+    ev_kind = np.array([[core.REQ_ARM, core.REQ_TAKEOFF, core.REQ_LAND]] * 2)
+    ev_val = np.array([[nan, -1.0, nan], [nan, nan, nan]])  # vehicle 1: default takeoff height
+    n_steps = 16000
+
+    def run(rows):
+        cs = np.zeros((len(rows), core.N_STATE))
+        for i in range(len(rows)):
+            core.init_state(blob, cs[i])
+        x = np.zeros((len(rows), 13))
+        x[:, 2] = -0.08
+        x[:, 6] = 1.0
+        cmds = np.zeros((len(rows), n_steps, 4))
+        modes = np.zeros((len(rows), n_steps), dtype=np.int64)
+        ps = np.zeros((len(rows), n_steps, 3))
+        fly(blob, cs, x, sps[rows], ev_step[rows], ev_kind[rows], ev_val[rows], n_steps, cmds, modes, ps)
+        return cs, x, cmds, modes, ps
+
+    return {
+        "params": params,
+        "hover": hover,
+        "sps": sps,
+        "events": (ev_step, ev_kind, ev_val),
+        "n_steps": n_steps,
+        "model_step": model_step,
+        "both": run([0, 1]),
+        "solo": [run([0]), run([1])],
+    }
+
+
+def test_compiled_loop_reproduces_the_wrapper_bit_for_bit(compiled_flight):
+    """controller_step called from an @njit loop = PX4Controller.step, command for command."""
+    from sim.control import core
+
+    f = compiled_flight
+    cs_n, x_n, cmds_n, modes_n, ps_n = f["solo"][0]
+    ctl = PX4Controller(f["params"], 1000.0, f["hover"])
+    sp_row = f["sps"][0]
+    sp = Setpoint(position=sp_row[0:3], velocity=sp_row[3:6], acceleration=sp_row[6:9], yaw=sp_row[9])
+    events = {200: ctl.arm, 1500: lambda: ctl.takeoff(target_z=-1.0), 9000: ctl.land}
+    x = np.zeros(13)
+    x[2], x[6] = -0.08, 1.0
+    cmds = np.zeros((f["n_steps"], 4))
+    modes = np.zeros(f["n_steps"], dtype=int)
+    for k in range(f["n_steps"]):
+        if k in events:
+            events[k]()
+        cmds[k] = ctl.step(x[0:3], x[3:6], x[6:10], x[10:13], sp)
+        modes[k] = int(ctl.mode)
+        f["model_step"](x, cmds[k], 1e-3)
+    # the flight is a real one: the whole lifetime, hovering at the setpoint before landing
+    order = [int(m) for i, m in enumerate(modes) if i == 0 or modes[i - 1] != m]
+    assert order == [0, 1, 2, 3, 4, 5, 0]
+    assert np.all(cmds[-100:] == 0.0)
+    np.testing.assert_allclose(ps_n[0, 8000:9000], np.tile([0.0, 0.0, -1.0], (1000, 1)), atol=0.05)
+    assert np.array_equal(cmds, cmds_n[0])  # bit for bit
+    assert np.array_equal(modes, modes_n[0])
+    assert np.array_equal(ctl.state, cs_n[0], equal_nan=True)  # every integrator, filter and timer
+    assert np.array_equal(x, x_n[0])
+    assert ctl.hover_thrust == core.state_hover_thrust(cs_n[0])
+
+
+def test_compiled_vehicles_in_one_state_array_are_independent(compiled_flight):
+    """Two rows of one (2, N_STATE) array stepped in one loop give what each row gives alone."""
+    f = compiled_flight
+    cs, x, cmds, modes, ps = f["both"]
+    for i in range(2):
+        cs_i, x_i, cmds_i, modes_i, ps_i = f["solo"][i]
+        assert np.array_equal(cmds[i], cmds_i[0])
+        assert np.array_equal(modes[i], modes_i[0])
+        assert np.array_equal(cs[i], cs_i[0], equal_nan=True)
+        assert np.array_equal(ps[i], ps_i[0])
+    # and the two vehicles flew differently: each held its own setpoint before landing
+    assert not np.array_equal(cmds[0], cmds[1])
+    land_at = f["events"][0][:, 2]
+    for i in range(2):
+        assert modes[i, land_at[i] - 1] == FlightMode.FLIGHT
+        np.testing.assert_allclose(ps[i, land_at[i] - 1], f["sps"][i, 0:3], atol=0.05)
+        assert modes[i, -1] == FlightMode.DISARMED

@@ -2,7 +2,9 @@
 
 The controller consumes estimates (gyro, flight-controller attitude, a position/velocity estimate),
 never truth, and returns ESC commands 0..1 per rotor plus its flight mode per step. See
-:mod:`sim.control.px4` for the structure and :mod:`sim.pilots` for setpoint generators.
+:mod:`sim.control.px4` for the structure and :mod:`sim.pilots` for setpoint generators. Every control
+law is compiled once in :mod:`sim.control.core` (``@njit`` cores on flat float64 parameter blobs and
+state rows, callable from compiled simulation loops); the classes and functions here wrap them.
 """
 
 from .attitude import (

@@ -42,12 +42,15 @@ those values scaled for the paper's platform (see :data:`PAPER_RATE_GAIN_SCALE`)
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from flightlog.errors import ValidationError
+
+from . import core
 
 __all__ = [
     "AttitudeControlParams",
@@ -56,6 +59,8 @@ __all__ = [
     "RateController",
     "attitude_control",
     "cross3",
+    "pack_attitude",
+    "pack_rate",
     "q_conj",
     "q_from_rotmat",
     "q_from_two_vectors",
@@ -69,7 +74,6 @@ __all__ = [
 ]
 
 _DEG = math.pi / 180.0
-_RATE_ERR_SCALE = 400.0 * _DEG  # PX4's i-factor scale: integration fades out at 400 deg/s of error
 
 #: Factor applied to PX4's default roll/pitch rate gains for the paper's platform. PX4's
 #: MC_ROLLRATE_P = 0.15 suits larger airframes (450-class). On the paper's 0.50 kg vehicle
@@ -141,21 +145,8 @@ def rotmat_from_q(q: np.ndarray) -> np.ndarray:
 
 def q_from_rotmat(r: np.ndarray) -> np.ndarray:
     """Unit quaternion (w >= 0) of a rotation matrix (Shepperd's method)."""
-    tr = r[0, 0] + r[1, 1] + r[2, 2]
-    if tr > 0.0:
-        s = math.sqrt(tr + 1.0) * 2.0
-        q = np.array([0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s])
-    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
-        s = math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2]) * 2.0
-        q = np.array([(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s])
-    elif r[1, 1] > r[2, 2]:
-        s = math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2]) * 2.0
-        q = np.array([(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s])
-    else:
-        s = math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1]) * 2.0
-        q = np.array([(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s])
-    q = q / np.linalg.norm(q)
-    return q if q[0] >= 0 else -q
+    m = np.asarray(r, dtype=float)
+    return np.array(core.q_from_rotmat_core(*(float(x) for x in m.reshape(9))))
 
 
 def q_from_two_vectors(u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -177,8 +168,7 @@ def q_from_two_vectors(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def yaw_from_q(q: np.ndarray) -> float:
     """Yaw (rad, ZYX Euler, about NED down) of a body->NED quaternion."""
-    w, x, y, z = float(q[0]), float(q[1]), float(q[2]), float(q[3])
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return float(core.yaw_core(float(q[0]), float(q[1]), float(q[2]), float(q[3])))
 
 
 def q_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -210,23 +200,11 @@ def thrust_to_attitude(thrust_ned: np.ndarray, yaw: float) -> tuple[np.ndarray, 
     """Attitude setpoint (w, x, y, z) and collective thrust (|T|) for a thrust vector and yaw.
 
     ``thrust_ned`` is normalised thrust pointing where the rotors push (hover: (0, 0, -h)).
+    Wraps :func:`sim.control.core.thrust_to_attitude_core`.
     """
     t = np.asarray(thrust_ned, dtype=float)
-    norm = float(np.linalg.norm(t))
-    body_z = -t / norm if norm > 1e-9 else np.array([0.0, 0.0, 1.0])
-    y_c = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
-    body_x = cross3(y_c, body_z)
-    if body_z[2] < 0.0:
-        body_x = -body_x
-    nx = float(np.linalg.norm(body_x))
-    if nx < 1e-9:
-        # thrust horizontal: desired x along world down, PX4's convention for this corner case
-        body_x = np.array([0.0, 0.0, 1.0])
-    else:
-        body_x = body_x / nx
-    body_y = cross3(body_z, body_x)
-    r = np.stack([body_x, body_y, body_z], axis=1)
-    return q_from_rotmat(r), norm
+    w, x, y, z, norm = core.thrust_to_attitude_core(float(t[0]), float(t[1]), float(t[2]), float(yaw))
+    return np.array([w, x, y, z]), norm
 
 
 @dataclass(frozen=True)
@@ -252,21 +230,13 @@ class AttitudeControlParams:
             )
 
 
-def _qm(a: tuple, b: tuple) -> tuple:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
-def _ez(q: tuple) -> tuple:
-    """Body z axis in the inertial frame (third column of R(q))."""
-    w, x, y, z = q
-    return (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
+@functools.lru_cache(maxsize=64)
+def pack_attitude(params: AttitudeControlParams) -> np.ndarray:
+    """Read-only parameter blob of the attitude section (:mod:`sim.control.core`, ``AB_*`` offsets)."""
+    blob = np.zeros(core.AB_N)
+    core.pack_attitude_into(blob, 0, params)
+    blob.setflags(write=False)
+    return blob
 
 
 def attitude_control(
@@ -274,46 +244,23 @@ def attitude_control(
 ) -> np.ndarray:
     """Body-rate setpoint (rad/s, FRD) driving attitude q towards q_sp (module docstring).
 
-    Scalar arithmetic on the quaternion components (a handful of flops; numba-friendly).
+    Wraps :func:`sim.control.core.attitude_core`.
     """
-    yaw_w = params.yaw_weight
-    qc = (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
-    qd = (float(q_sp[0]), float(q_sp[1]), float(q_sp[2]), float(q_sp[3]))
-    # reduced attitude: shortest rotation from the current to the desired thrust axis
-    ux, uy, uz = _ez(qc)
-    vx, vy, vz = _ez(qd)
-    c = ux * vx + uy * vy + uz * vz
-    cx, cy, cz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
-    if c < -1.0 + 1e-9:
-        q_red = qd  # opposite thrust axes: full attitude control (PX4's corner case)
-    else:
-        n = math.sqrt((1.0 + c) ** 2 + cx * cx + cy * cy + cz * cz)
-        r = ((1.0 + c) / n, cx / n, cy / n, cz / n)
-        if abs(r[1]) > 1.0 - 1e-5 or abs(r[2]) > 1.0 - 1e-5:
-            q_red = qd
-        else:
-            q_red = _qm(r, qc)
-    # yaw part of the setpoint, scaled by the yaw weight
-    dy = _qm((q_red[0], -q_red[1], -q_red[2], -q_red[3]), qd)
-    if dy[0] < 0:
-        dy = (-dy[0], -dy[1], -dy[2], -dy[3])
-    cw = min(max(dy[0], -1.0), 1.0)
-    sz = min(max(dy[3], -1.0), 1.0)
-    q_d = _qm(q_red, (math.cos(yaw_w * math.acos(cw)), 0.0, 0.0, math.sin(yaw_w * math.asin(sz))))
-    e = _qm((qc[0], -qc[1], -qc[2], -qc[3]), q_d)
-    sgn = 2.0 if e[0] >= 0 else -2.0
-    k_yaw = params.yaw_p / yaw_w if yaw_w > 1e-4 else params.yaw_p
-    rx = sgn * e[1] * params.roll_p
-    ry = sgn * e[2] * params.pitch_p
-    rz = sgn * e[3] * k_yaw
-    if yaw_rate_ff != 0.0 and math.isfinite(yaw_rate_ff):
-        # world yaw rate (about NED down) in the body frame: R^T (0, 0, r) = r * third row of R
-        w, x, y, z = qc
-        rx += yaw_rate_ff * 2.0 * (x * z - w * y)
-        ry += yaw_rate_ff * 2.0 * (y * z + w * x)
-        rz += yaw_rate_ff * (1.0 - 2.0 * (x * x + y * y))
-    lr, lp, ly = params.roll_rate_max, params.pitch_rate_max, params.yaw_rate_max
-    return np.array([min(max(rx, -lr), lr), min(max(ry, -lp), lp), min(max(rz, -ly), ly)])
+    blob = pack_attitude(params)
+    out = core.attitude_core(
+        blob,
+        0,
+        float(q[0]),
+        float(q[1]),
+        float(q[2]),
+        float(q[3]),
+        float(q_sp[0]),
+        float(q_sp[1]),
+        float(q_sp[2]),
+        float(q_sp[3]),
+        float(yaw_rate_ff),
+    )
+    return np.array(out)
 
 
 # ------------------------------------------------------------------------------------------ filters
@@ -321,45 +268,31 @@ class Biquad:
     """Second-order Butterworth low-pass (bilinear transform, pre-warped), vectorised over channels.
 
     Transfer function H(s) = w^2 / (s^2 + sqrt(2) w s + w^2) at cutoff f_c, discretised at f_s.
-    ``cutoff_hz <= 0`` or ``>= f_s / 2`` disables the filter (output = input).
+    ``cutoff_hz <= 0`` or ``>= f_s / 2`` disables the filter (output = input). Wraps
+    :func:`sim.control.core.biquad_step`; the state (x1, x2, y1, y2 per channel) is one array.
     """
 
     def __init__(self, cutoff_hz: float, sample_hz: float, n: int = 3) -> None:
-        self.enabled = 0.0 < cutoff_hz < 0.5 * sample_hz
-        self.x1 = np.zeros(n)
-        self.x2 = np.zeros(n)
-        self.y1 = np.zeros(n)
-        self.y2 = np.zeros(n)
-        if not self.enabled:
-            self.b = (1.0, 0.0, 0.0)
-            self.a = (0.0, 0.0)
-            return
-        k = math.tan(math.pi * cutoff_hz / sample_hz)
-        q = 1.0 / math.sqrt(2.0)
-        norm = 1.0 / (1.0 + k / q + k * k)
-        b0 = k * k * norm
-        self.b = (b0, 2.0 * b0, b0)
-        self.a = (2.0 * (k * k - 1.0) * norm, (1.0 - k / q + k * k) * norm)
+        self.enabled, self.b, self.a = core.biquad_coefficients(cutoff_hz, sample_hz)
+        self.n = int(n)
+        self.blob = np.zeros(core.BQ_N)
+        core.pack_biquad_into(self.blob, 0, cutoff_hz, sample_hz)
+        self.state = np.zeros(4 * self.n)
+        self.x1 = self.state[0 : self.n]
+        self.x2 = self.state[self.n : 2 * self.n]
+        self.y1 = self.state[2 * self.n : 3 * self.n]
+        self.y2 = self.state[3 * self.n : 4 * self.n]
 
     def reset(self, value: np.ndarray) -> None:
         """Set the filter to a steady state at ``value``."""
-        v = np.asarray(value, dtype=float)
-        self.x1[:] = v
-        self.x2[:] = v
-        self.y1[:] = v
-        self.y2[:] = v
+        v = np.broadcast_to(np.asarray(value, dtype=float), (self.n,)).copy()
+        core.biquad_reset_all(self.blob, 0, self.state, 0, self.n, v)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        if not self.enabled:
-            return np.asarray(x, dtype=float).copy()
-        b0, b1, b2 = self.b
-        a1, a2 = self.a
-        y = b0 * x + b1 * self.x1 + b2 * self.x2 - a1 * self.y1 - a2 * self.y2
-        self.x2[:] = self.x1
-        self.x1[:] = x
-        self.y2[:] = self.y1
-        self.y1[:] = y
-        return y
+        xv = np.ascontiguousarray(x, dtype=float)
+        out = np.empty(self.n)
+        core.biquad_apply(self.blob, 0, self.state, 0, self.n, xv, out)
+        return out
 
 
 # ------------------------------------------------------------------------------------------ rate control
@@ -400,29 +333,40 @@ class RateControlParams:
         return cls(p=(0.15, 0.15, 0.2), i=(0.2, 0.2, 0.1), d=(0.003, 0.003, 0.0))
 
 
+def pack_rate(params: RateControlParams, rate_hz: float) -> np.ndarray:
+    """Parameter blob of the rate section (:mod:`sim.control.core`, ``RB_*`` offsets)."""
+    blob = np.zeros(core.RB_N)
+    core.pack_rate_into(blob, 0, params, rate_hz)
+    return blob
+
+
 class RateController:
     """Body-rate PID with D on the measurement, anti-windup from mixer saturation (module docstring).
 
     ``update`` is called at the rate-loop rate ``rate_hz`` with the (unfiltered) gyro in rad/s FRD.
+    Wraps :func:`sim.control.core.rate_core`; ``integral``, ``rate_filtered`` and
+    ``angular_accel`` are views of the state array (``RS_*`` offsets).
     """
 
-    def __init__(self, params: RateControlParams, rate_hz: float) -> None:
+    def __init__(
+        self,
+        params: RateControlParams,
+        rate_hz: float,
+        _section: tuple[np.ndarray, int, np.ndarray, int] | None = None,
+    ) -> None:
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValidationError(f"RateController: rate_hz must be > 0, got {rate_hz!r}")
         self.params = params
         self.dt = 1.0 / rate_hz
-        self._p = np.asarray(params.p, dtype=float)
-        self._i = np.asarray(params.i, dtype=float)
-        self._d = np.asarray(params.d, dtype=float)
-        self._k = np.asarray(params.k, dtype=float)
-        self._ff = np.asarray(params.ff, dtype=float)
-        self._lim = np.asarray(params.int_lim, dtype=float)
-        self._lim_list = list(params.int_lim)
-        self._i_list = list(params.i)
-        self.gyro_filter = Biquad(params.gyro_cutoff_hz, rate_hz)
-        self.dgyro_filter = Biquad(params.dgyro_cutoff_hz, rate_hz)
-        self.integral = np.zeros(3)
-        self._gyro_prev: np.ndarray | None = None
-        self.rate_filtered = np.zeros(3)
-        self.angular_accel = np.zeros(3)
+        if _section is None:
+            self._blob, self._bo = pack_rate(params, rate_hz), 0
+            self._state, self._so = np.zeros(core.RS_N), 0
+        else:  # a view of a section of the flight controller's blob and state
+            self._blob, self._bo, self._state, self._so = _section
+        so = self._so
+        self.integral = self._state[so + core.RS_INT : so + core.RS_INT + 3]
+        self.rate_filtered = self._state[so + core.RS_RATE : so + core.RS_RATE + 3]
+        self.angular_accel = self._state[so + core.RS_ACC : so + core.RS_ACC + 3]
 
     def reset_integral(self) -> None:
         self.integral[:] = 0.0
@@ -436,32 +380,26 @@ class RateController:
         sat_neg: np.ndarray | None = None,
     ) -> np.ndarray:
         """Normalised torque (3,) in [-1, 1] for a rate setpoint and a gyro sample."""
-        gyro = np.asarray(gyro_frd, dtype=float)
-        if self._gyro_prev is None:
-            self.gyro_filter.reset(gyro)
-            self.dgyro_filter.reset(np.zeros(3))
-            self._gyro_prev = gyro.copy()
-        rate = self.gyro_filter(gyro)
-        accel = self.dgyro_filter((rate - self._gyro_prev) / self.dt)
-        self._gyro_prev = rate
-        self.rate_filtered = rate
-        self.angular_accel = accel
-        err = rate_sp - rate
-        torque = self._k * (self._p * err + self.integral - self._d * accel) + self._ff * rate_sp
-        if landed:
-            self.integral = np.zeros(3)
-        else:
-            e = err.tolist()
-            integral = self.integral.tolist()
-            lim = self._lim_list
-            for j in range(3):
-                factor = max(0.0, 1.0 - (e[j] / _RATE_ERR_SCALE) ** 2)
-                grow = self._i_list[j] * factor * e[j] * self.dt
-                if (sat_pos is not None and sat_pos[j] and grow > 0) or (
-                    sat_neg is not None and sat_neg[j] and grow < 0
-                ):
-                    grow = 0.0
-                integral[j] = min(max(integral[j] + grow, -lim[j]), lim[j])
-            self.integral = np.array(integral)
-        np.clip(torque, -1.0, 1.0, out=torque)
-        return torque
+        sp = sat_pos if sat_pos is not None else (False, False, False)
+        sn = sat_neg if sat_neg is not None else (False, False, False)
+        core.rate_core(
+            self._blob,
+            self._bo,
+            self._state,
+            self._so,
+            float(rate_sp[0]),
+            float(rate_sp[1]),
+            float(rate_sp[2]),
+            float(gyro_frd[0]),
+            float(gyro_frd[1]),
+            float(gyro_frd[2]),
+            bool(landed),
+            bool(sp[0]),
+            bool(sp[1]),
+            bool(sp[2]),
+            bool(sn[0]),
+            bool(sn[1]),
+            bool(sn[2]),
+        )
+        o = self._so + core.RS_TORQUE
+        return self._state[o : o + 3].copy()

@@ -31,6 +31,8 @@ import numpy as np
 
 from flightlog.errors import ValidationError
 
+from . import core
+
 __all__ = ["LandDetector", "LandDetectorParams"]
 
 _DEG = math.pi / 180.0
@@ -52,41 +54,54 @@ class LandDetectorParams:
 
 
 class _Hysteresis:
-    """Becomes true after its input has been true for ``delay`` seconds; false at once."""
+    """View of one hysteresis stage in the detector's state (true after its input held for
+    ``delay`` seconds, false at once; :func:`sim.control.core._hysteresis`)."""
 
-    def __init__(self, delay: float) -> None:
+    def __init__(self, state: np.ndarray, index: int, delay: float) -> None:
+        self._state = state
+        self._i = index
         self.delay = delay
-        self.state = False
-        self._true_for = 0.0
 
-    def update(self, value: bool, dt: float) -> bool:
-        if value:
-            self._true_for += dt
-            if self._true_for >= self.delay - 1e-9:
-                self.state = True
-        else:
-            self._true_for = 0.0
-            self.state = False
-        return self.state
+    @property
+    def state(self) -> bool:
+        return bool(self._state[self._i] != 0.0)
 
     def reset(self) -> None:
-        self.state = False
-        self._true_for = 0.0
+        self._state[self._i] = 0.0
+        self._state[self._i + 1] = 0.0
+
+
+def pack_land_detector(params: LandDetectorParams) -> np.ndarray:
+    """Parameter blob of the land-detector section (:mod:`sim.control.core`, ``LB_*`` offsets)."""
+    blob = np.zeros(core.LB_N)
+    core.pack_land_detector_into(blob, 0, params)
+    return blob
 
 
 class LandDetector:
-    """Ground contact -> maybe landed -> landed (module docstring)."""
+    """Ground contact -> maybe landed -> landed (module docstring).
 
-    def __init__(self, params: LandDetectorParams) -> None:
+    Wraps :func:`sim.control.core.land_core`; the hysteresis stages are views of the state.
+    """
+
+    def __init__(
+        self,
+        params: LandDetectorParams,
+        _section: tuple[np.ndarray, int, np.ndarray, int] | None = None,
+    ) -> None:
         self.params = params
+        if _section is None:
+            self._blob, self._bo = pack_land_detector(params), 0
+            self._state, self._so = np.zeros(core.LS_N), 0
+        else:  # a view of a section of the flight controller's blob and state
+            self._blob, self._bo, self._state, self._so = _section
         stage = params.trigger_time / 3.0
-        self.ground_contact = _Hysteresis(stage)
-        self.maybe_landed = _Hysteresis(stage)
-        self.landed = _Hysteresis(stage)
+        self.ground_contact = _Hysteresis(self._state, self._so + core.LS_GC, stage)
+        self.maybe_landed = _Hysteresis(self._state, self._so + core.LS_ML, stage)
+        self.landed = _Hysteresis(self._state, self._so + core.LS_LD, stage)
 
     def reset(self) -> None:
-        for h in (self.ground_contact, self.maybe_landed, self.landed):
-            h.reset()
+        core.land_reset(self._state, self._so)
 
     def update(
         self,
@@ -100,21 +115,21 @@ class LandDetector:
         hover_thrust_valid: bool = True,
     ) -> tuple[bool, bool, bool]:
         """Advance by dt; returns (ground_contact, maybe_landed, landed)."""
-        p = self.params
-        vz_lim = p.z_vel_max * (2.5 if self.maybe_landed.state else 1.0)
-        vertical_movement = abs(float(velocity_ned[2])) > vz_lim
-        horizontal_movement = math.hypot(float(velocity_ned[0]), float(velocity_ned[1])) > p.xy_vel_max
-        pct = 0.6 if hover_thrust_valid else 0.3
-        low_thrust = thrust <= thr_min + (hover_thrust - thr_min) * pct
-        in_descend = math.isfinite(velocity_sp_z) and velocity_sp_z > p.descent_vz_threshold
-        contact = low_thrust and not vertical_movement and not horizontal_movement
-        if not (self.maybe_landed.state or self.landed.state or self.ground_contact.state):
-            contact = contact and in_descend
-        gc = self.ground_contact.update(contact, dt)
-
-        rot_lim = p.rot_max * (2.5 if self.maybe_landed.state else 1.0)
-        rotating = math.hypot(float(angular_velocity_frd[0]), float(angular_velocity_frd[1])) > rot_lim
-        min_thrust = thrust <= thr_min + (hover_thrust - thr_min) * 0.1
-        ml = self.maybe_landed.update(gc and min_thrust and not rotating, dt)
-        ld = self.landed.update(ml, dt)
-        return gc, ml, ld
+        gc, ml, ld = core.land_core(
+            self._blob,
+            self._bo,
+            self._state,
+            self._so,
+            float(dt),
+            float(velocity_ned[0]),
+            float(velocity_ned[1]),
+            float(velocity_ned[2]),
+            float(angular_velocity_frd[0]),
+            float(angular_velocity_frd[1]),
+            float(thrust),
+            float(velocity_sp_z),
+            float(hover_thrust),
+            float(thr_min),
+            bool(hover_thrust_valid),
+        )
+        return bool(gc), bool(ml), bool(ld)

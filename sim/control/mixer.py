@@ -29,6 +29,8 @@ front rotors (x > 0: rotors 0 and 2); positive yaw (nose right, about +z FRD) ra
 
 Saturation ("airmode"-like priorities: roll/pitch first, then thrust, then yaw)
 --------------------------------------------------------------------------------
+0. If the plain linear allocation ``u = A (tau, t)`` has every motor in [0, 1] it is returned
+   unchanged (no saturation, no flags). Otherwise:
 1. ``u = t + A_rp tau_rp``. If the roll/pitch spread ``max(u) - min(u)`` exceeds 1, roll and pitch
    are scaled down together until it is exactly 1 (the direction of the torque is kept).
 2. The collective is shifted by the smallest amount that brings every motor into [0, 1]. With
@@ -66,6 +68,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightlog.errors import ValidationError
+
+from . import core
 
 __all__ = [
     "MixerParams",
@@ -179,76 +183,29 @@ def mix(
 
     Returns ``(u, sat_pos, sat_neg)``: ``sat_pos[k]`` / ``sat_neg[k]`` say that axis k (roll, pitch,
     yaw, thrust) could not get more positive / negative demand. Priorities as in the module
-    docstring. Scalar arithmetic over the few motors (no loop over samples; numba-friendly).
+    docstring. Wraps :func:`sim.control.core.mix_core`.
     """
-    tau_r = float(torque[0])
-    tau_p = float(torque[1])
-    tau_y = float(torque[2])
-    t = min(max(float(thrust), 0.0), 1.0)
-    cols = allocation.T.tolist()
-    a_r, a_p, a_y, a_t = cols[0], cols[1], cols[2], cols[3]
-    n = len(a_t)
-    sat_pos = [False, False, False, False]
-    sat_neg = [False, False, False, False]
-
-    rp = [a_r[i] * tau_r + a_p[i] * tau_p for i in range(n)]
-    spread = max(rp) - min(rp)
-    rp_gain = 1.0 / spread if spread > 1.0 else 1.0
-    u = [a_t[i] * t + rp[i] * rp_gain for i in range(n)]
-    lo = min(u)
-    hi = max(u)
-    if airmode:
-        shift = min(-lo, 1.0 - hi) if lo < 0.0 else min(0.0, 1.0 - hi)
-        u = [u[i] + a_t[i] * shift for i in range(n)]
-    else:
-        shift = min(0.0, 1.0 - hi)
-        u = [u[i] + a_t[i] * shift for i in range(n)]
-        if min(u) < 0.0:
-            # scale roll/pitch about the (reduced) collective until the lowest motor reaches 0
-            base = [a_t[i] * (t + shift) for i in range(n)]
-            rp_now = [u[i] - base[i] for i in range(n)]
-            neg = max(-x for x in rp_now)
-            extra = max(min(base) / neg, 0.0) if neg > 0.0 else 0.0
-            rp_gain *= extra
-            u = [base[i] + rp_now[i] * extra for i in range(n)]
-    if shift < -1e-12:
-        sat_pos[3] = True
-    elif shift > 1e-12:
-        sat_neg[3] = True
-    if rp_gain < 1.0 - 1e-12:
-        if tau_r > 0:
-            sat_pos[0] = True
-        elif tau_r < 0:
-            sat_neg[0] = True
-        if tau_p > 0:
-            sat_pos[1] = True
-        elif tau_p < 0:
-            sat_neg[1] = True
-
-    # yaw last: the largest k in [0, 1] with 0 <= u + k y <= 1 for every motor
-    k = 1.0
-    for i in range(n):
-        y = a_y[i] * tau_y
-        if y > 1e-12:
-            k = min(k, (1.0 - u[i]) / y)
-        elif y < -1e-12:
-            k = min(k, -u[i] / y)
-    k = max(k, 0.0)
-    if k < 1.0 - 1e-12:
-        if tau_y > 0:
-            sat_pos[2] = True
-        elif tau_y < 0:
-            sat_neg[2] = True
-    out = np.array([u[i] + k * a_y[i] * tau_y for i in range(n)])
-    np.clip(out, 0.0, 1.0, out=out)
-    return out, np.array(sat_pos), np.array(sat_neg)
+    a = np.asarray(allocation, dtype=float)
+    n = a.shape[0]
+    blob = np.empty(core.mixer_blob_size(n))
+    core.pack_mixer_into(blob, 0, a, airmode)
+    out = np.empty(n)
+    flags = np.empty(8)
+    core.mix_core(
+        blob, 0, float(torque[0]), float(torque[1]), float(torque[2]), float(thrust), out, 0, flags, 0
+    )
+    return out, flags[:4] != 0.0, flags[4:] != 0.0
 
 
 def command_from_thrust(thrust: np.ndarray | float, thr_mdl_fac: float) -> np.ndarray:
-    """ESC command c in [0, 1] giving normalised thrust u under u = (1 - f) c + f c^2."""
-    u = np.clip(np.asarray(thrust, dtype=float), 0.0, 1.0)
-    f = thr_mdl_fac
-    return 2.0 * u / ((1.0 - f) + np.sqrt((1.0 - f) ** 2 + 4.0 * f * u) + 1e-300)
+    """ESC command c in [0, 1] giving normalised thrust u under u = (1 - f) c + f c^2.
+
+    Wraps :func:`sim.control.core.command_core` (element-wise).
+    """
+    u = np.ascontiguousarray(thrust, dtype=float)
+    out = np.empty(u.shape)
+    core.command_batch(u.reshape(-1), float(thr_mdl_fac), out.reshape(-1))
+    return out
 
 
 def thrust_from_command(command: np.ndarray | float, thr_mdl_fac: float) -> np.ndarray:

@@ -51,6 +51,8 @@ import numpy as np
 
 from flightlog.errors import ValidationError
 
+from . import core
+
 __all__ = [
     "G",
     "HoverThrustEstimator",
@@ -59,9 +61,11 @@ __all__ = [
     "PositionController",
     "constrain_xy",
     "limit_tilt",
+    "pack_hte",
+    "pack_position",
 ]
 
-G = 9.80665  # CONSTANTS_ONE_G, m/s^2
+G = core.G  # CONSTANTS_ONE_G, 9.80665 m/s^2
 _DEG = math.pi / 180.0
 
 
@@ -105,64 +109,73 @@ class PositionControlParams:
 
 def constrain_xy(v0: np.ndarray, v1: np.ndarray, max_norm: float) -> np.ndarray:
     """``v0 + s v1`` with the largest s in [0, 1] keeping the norm at most ``max_norm`` (v0 has priority)."""
-    total = v0 + v1
-    if float(total @ total) <= max_norm * max_norm:
-        return total
-    n0 = float(np.sqrt(v0 @ v0))
-    if n0 >= max_norm:
-        return v0 / n0 * max_norm if n0 > 0 else np.zeros(2)
-    if float(v1 @ v1) < 1e-12:
-        return v0
-    # |v0 + s v1| = max_norm, s > 0
-    a = float(v1 @ v1)
-    b = 2.0 * float(v0 @ v1)
-    c = n0 * n0 - max_norm * max_norm
-    s = (-b + math.sqrt(max(b * b - 4 * a * c, 0.0))) / (2 * a)
-    return v0 + s * v1
+    x, y = core._constrain_xy(float(v0[0]), float(v0[1]), float(v1[0]), float(v1[1]), float(max_norm))
+    return np.array([x, y])
+
+
+def pack_position(params: PositionControlParams) -> np.ndarray:
+    """Parameter blob of the position section (:mod:`sim.control.core`, ``PB_*`` offsets)."""
+    blob = np.zeros(core.PB_N)
+    core.pack_position_into(blob, 0, params)
+    return blob
 
 
 def limit_tilt(body_unit: np.ndarray, world_unit: np.ndarray, max_angle: float) -> np.ndarray:
     """Tilt ``body_unit`` back towards ``world_unit`` so the angle between them is at most ``max_angle``."""
-    dot = min(max(float(body_unit @ world_unit), -1.0), 1.0)
-    angle = math.acos(dot)
-    if angle <= max_angle:
-        return body_unit
-    rejection = body_unit - dot * world_unit
-    n = float(np.linalg.norm(rejection))
-    if n < 1e-9:
-        return world_unit.copy()
-    return math.cos(max_angle) * world_unit + math.sin(max_angle) * rejection / n
+    b = [float(x) for x in body_unit[:3]]
+    w = [float(x) for x in world_unit[:3]]
+    return np.array(core.limit_tilt_core(*b, *w, float(max_angle)))
 
 
 class PositionController:
     """PX4-like position P + velocity PID to a normalised thrust vector (module docstring).
 
     Fed by estimates (position, velocity, and the velocity derivative the caller or the flight
-    controller supplies), not by truth.
+    controller supplies), not by truth. Wraps :func:`sim.control.core.position_core`;
+    ``vel_int``, ``vel_sp``, ``acc_sp`` and ``thrust_sp`` are views of the state (``PS_*``).
     """
 
-    def __init__(self, params: PositionControlParams) -> None:
+    def __init__(
+        self,
+        params: PositionControlParams,
+        _section: tuple[np.ndarray, int, np.ndarray, int] | None = None,
+    ) -> None:
         self.params = params
-        self.hover_thrust = params.hover_thrust
-        self.tilt_max = params.tilt_max_air
-        self.vel_int = np.zeros(3)
-        self._kp = np.array([params.xy_p, params.xy_p, params.z_p])
-        self._kv = np.array([params.xy_vel_p, params.xy_vel_p, params.z_vel_p])
-        self._ki = np.array([params.xy_vel_i, params.xy_vel_i, params.z_vel_i])
-        self._kd = np.array([params.xy_vel_d, params.xy_vel_d, params.z_vel_d])
-        self.vel_sp = np.zeros(3)
-        self.acc_sp = np.zeros(3)
-        self.thrust_sp = np.array([0.0, 0.0, -params.hover_thrust])
+        if _section is None:
+            self._blob, self._bo = pack_position(params), 0
+            self._state, self._so = np.zeros(core.PS_N), 0
+            core.position_init(self._blob, 0, self._state, 0, params.hover_thrust)
+        else:  # a view of a section of the flight controller's blob and state
+            self._blob, self._bo, self._state, self._so = _section
+        so = self._so
+        self.vel_int = self._state[so + core.PS_INT : so + core.PS_INT + 3]
+        self.vel_sp = self._state[so + core.PS_VSP : so + core.PS_VSP + 3]
+        self.acc_sp = self._state[so + core.PS_ASP : so + core.PS_ASP + 3]
+        self.thrust_sp = self._state[so + core.PS_THR : so + core.PS_THR + 3]
+
+    @property
+    def hover_thrust(self) -> float:
+        return float(self._state[self._so + core.PS_HOVER])
+
+    @hover_thrust.setter
+    def hover_thrust(self, value: float) -> None:
+        self._state[self._so + core.PS_HOVER] = float(value)
+
+    @property
+    def tilt_max(self) -> float:
+        """Current tilt limit (rad): MPC_TILTMAX_AIR, or MPC_TILTMAX_LND during the takeoff ramp."""
+        return float(self._state[self._so + core.PS_TILT])
+
+    @tilt_max.setter
+    def tilt_max(self, value: float) -> None:
+        self._state[self._so + core.PS_TILT] = float(value)
 
     def reset_integral(self) -> None:
         self.vel_int[:] = 0.0
 
     def update_hover_thrust(self, new_hover_thrust: float) -> None:
         """Change h while keeping the vertical thrust continuous (integrator shift, module docstring)."""
-        if new_hover_thrust > 1e-6:
-            a_z = float(self.acc_sp[2])
-            self.vel_int[2] += (a_z - G) * self.hover_thrust / new_hover_thrust + G - a_z
-            self.hover_thrust = new_hover_thrust
+        core.update_hover_thrust_core(self._state, self._so, float(new_hover_thrust))
 
     def update(
         self,
@@ -187,52 +200,25 @@ class PositionController:
         lim_xy, lim_up, lim_dn = (
             vel_limits if vel_limits is not None else (p.xy_vel_max, p.z_vel_max_up, p.z_vel_max_dn)
         )
-        pos_err = position_sp - position
-        v_pos = np.where(np.isfinite(pos_err), pos_err * self._kp, 0.0)
-        v_ff = np.where(np.isfinite(velocity_sp), velocity_sp, 0.0)
-        v_xy = constrain_xy(v_pos[:2], v_ff[:2], lim_xy)
-        v_z = min(max(float(v_pos[2] + v_ff[2]), -lim_up), lim_dn)
-        vel_sp = np.array([v_xy[0], v_xy[1], v_z])
-        self.vel_sp = vel_sp
-
-        vel_err = vel_sp - velocity
-        acc_ff = np.where(np.isfinite(acceleration_sp), acceleration_sp, 0.0)
-        acc = acc_ff + self._kv * vel_err + self.vel_int - self._kd * vel_dot
-        self.acc_sp = acc
-
-        # acceleration -> thrust vector
-        h = self.hover_thrust
-        body_z = np.array([-acc[0], -acc[1], G])
-        body_z = body_z / np.linalg.norm(body_z)
-        body_z = limit_tilt(body_z, np.array([0.0, 0.0, 1.0]), self.tilt_max)
-        coll = (acc[2] * h / G - h) / body_z[2]
-        coll = min(coll, -max(t_min, 1e-3))
-        thr = body_z * coll  # body_z "up" convention of PX4: thrust = body_z * negative collective
-
-        # vertical anti-windup
-        err_i = vel_err.copy()
-        if (thr[2] >= -max(t_min, 1e-3) and err_i[2] >= 0.0) or (thr[2] <= -p.thr_max and err_i[2] <= 0.0):
-            err_i[2] = 0.0
-        # vertical priority with a horizontal margin
-        t_xy = thr[:2].copy()
-        t_xy_norm = float(np.sqrt(t_xy @ t_xy))
-        t_max2 = p.thr_max * p.thr_max
-        alloc_xy = min(t_xy_norm, p.thr_xy_margin)
-        thr[2] = max(thr[2], -math.sqrt(max(t_max2 - alloc_xy * alloc_xy, 0.0)))
-        t_max_xy2 = t_max2 - thr[2] * thr[2]
-        t_max_xy = math.sqrt(t_max_xy2) if t_max_xy2 > 0 else 0.0
-        if t_xy_norm > t_max_xy:
-            thr[:2] = t_xy / t_xy_norm * t_max_xy
-        # horizontal tracking anti-windup
-        acc_prod_xy = thr[:2] * (G / h)
-        acc_xy = acc[:2]
-        acc_lim_xy = acc_prod_xy if float(acc_xy @ acc_xy) > float(acc_prod_xy @ acc_prod_xy) else acc_xy
-        err_i[:2] = err_i[:2] - (2.0 / self._kv[0]) * (acc_xy - acc_lim_xy)
-        if not freeze_integral:
-            self.vel_int = self.vel_int + err_i * self._ki * dt
-            self.vel_int[2] = min(abs(self.vel_int[2]), G) * math.copysign(1.0, self.vel_int[2])
-        self.thrust_sp = thr
-        return thr
+        args = [
+            float(v)
+            for a in (position, velocity, vel_dot, position_sp, velocity_sp, acceleration_sp)
+            for v in a[:3]
+        ]
+        core.position_core(
+            self._blob,
+            self._bo,
+            self._state,
+            self._so,
+            *args,
+            float(dt),
+            bool(freeze_integral),
+            float(lim_xy),
+            float(lim_up),
+            float(lim_dn),
+            float(t_min),
+        )
+        return self.thrust_sp.copy()
 
 
 @dataclass(frozen=True)
@@ -249,46 +235,48 @@ class HoverThrustParams:
     enabled: bool = True  # MPC_USE_HTE
 
 
-class HoverThrustEstimator:
-    """Zero-order hover thrust EKF (module docstring)."""
+def pack_hte(params: HoverThrustParams, hover_thrust: float) -> np.ndarray:
+    """Parameter blob of the hover-thrust-estimator section (:mod:`sim.control.core`, ``HB_*``)."""
+    blob = np.zeros(core.HB_N)
+    core.pack_hte_into(blob, 0, params, float(hover_thrust))
+    return blob
 
-    def __init__(self, params: HoverThrustParams, hover_thrust: float) -> None:
+
+class HoverThrustEstimator:
+    """Zero-order hover thrust EKF (module docstring). Wraps :func:`sim.control.core.hte_core`."""
+
+    def __init__(
+        self,
+        params: HoverThrustParams,
+        hover_thrust: float,
+        _section: tuple[np.ndarray, int, np.ndarray, int] | None = None,
+    ) -> None:
         self.params = params
-        self.hover_thrust = float(hover_thrust)
-        self.lower = max(0.05, hover_thrust - params.thrust_range)
-        self.upper = min(0.9, hover_thrust + params.thrust_range)
-        self.state_var = params.initial_error**2
-        self.acc_var = params.initial_acc_var
-        self._residual_lpf = 0.0
-        self._ratio_lpf = 0.0
+        if _section is None:
+            self._blob, self._bo = pack_hte(params, hover_thrust), 0
+            self._state, self._so = np.zeros(core.HS_N), 0
+            core.hte_init(self._blob, 0, self._state, 0)
+        else:  # a view of a section of the flight controller's blob and state
+            self._blob, self._bo, self._state, self._so = _section
+        self.lower = float(self._blob[self._bo + core.HB_LOWER])
+        self.upper = float(self._blob[self._bo + core.HB_UPPER])
+
+    @property
+    def hover_thrust(self) -> float:
+        return float(self._state[self._so + core.HS_H])
+
+    @property
+    def state_var(self) -> float:
+        return float(self._state[self._so + core.HS_VAR])
+
+    @property
+    def acc_var(self) -> float:
+        return float(self._state[self._so + core.HS_ACCVAR])
 
     def update(self, acc_up: float, thrust_up: float, dt: float) -> float:
         """Predict over dt and fuse one vertical acceleration (m/s^2, up positive); returns h."""
-        p = self.params
-        if not p.enabled or dt <= 0:
-            return self.hover_thrust
-        self.state_var += (p.process_noise**2) * dt * dt
-        h = self.hover_thrust
-        big_h = -G * thrust_up / (h * h)
-        innov_var = max(big_h * self.state_var * big_h + self.acc_var, self.acc_var)
-        innov = acc_up - (G * thrust_up / h - G)
-        gain = self.state_var * big_h / innov_var
-        ratio = innov * innov / (p.acc_gate**2 * innov_var)
-        residual = innov
-        if ratio < 1.0:
-            self.hover_thrust = min(max(h + gain * innov, self.lower), self.upper)
-            self.state_var = min(max((1.0 - gain * big_h) * self.state_var, 1e-10), 1.0)
-            residual = acc_up - (G * thrust_up / self.hover_thrust - G)
-        elif abs(self._ratio_lpf) > 0.2:
-            self.state_var += 1e3 * p.process_noise**2 * dt
-        alpha = dt / (p.lpf_time_constant + dt)
-        self._residual_lpf = (1 - alpha) * self._residual_lpf + alpha * residual
-        self._ratio_lpf = (1 - alpha) * self._ratio_lpf + alpha * min(
-            max(math.copysign(ratio, innov), -1.0), 1.0
+        return float(
+            core.hte_core(
+                self._blob, self._bo, self._state, self._so, float(acc_up), float(thrust_up), float(dt)
+            )
         )
-        beta = dt / (p.noise_time_constant + dt)
-        r = residual - self._residual_lpf
-        self.acc_var = min(
-            max((1 - beta) * self.acc_var + beta * (r * r + big_h * self.state_var * big_h), 1.0), 400.0
-        )
-        return self.hover_thrust

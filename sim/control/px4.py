@@ -46,17 +46,15 @@ import numpy as np
 
 from flightlog.errors import ValidationError
 
+from . import core
 from .attitude import (
     AttitudeControlParams,
     RateController,
     RateControlParams,
-    attitude_control,
-    thrust_to_attitude,
-    yaw_from_q,
 )
 from .land_detector import LandDetector, LandDetectorParams
-from .mixer import MixerParams, allocation_matrix, command_from_thrust, mix, thrust_from_command
-from .position import G, HoverThrustEstimator, HoverThrustParams, PositionController, PositionControlParams
+from .mixer import MixerParams, allocation_matrix, thrust_from_command
+from .position import HoverThrustEstimator, HoverThrustParams, PositionController, PositionControlParams
 
 __all__ = [
     "ControllerParams",
@@ -161,25 +159,32 @@ class ControllerStatus:
 
 
 class _Divider:
-    """Runs a loop at ``loop_hz`` inside a ``step_hz`` call sequence (phase accumulator)."""
+    """Runs a loop at ``loop_hz`` inside a ``step_hz`` call sequence (phase accumulator,
+    :func:`sim.control.core.divider_tick`)."""
 
     def __init__(self, loop_hz: float, step_hz: float) -> None:
         if loop_hz > step_hz * (1 + 1e-9):
             raise ValidationError(f"loop rate {loop_hz} Hz exceeds the step rate {step_hz} Hz")
         self.ratio = loop_hz / step_hz
-        self.phase = 1.0  # run on the first call
+        self._phase = np.ones(1)  # run on the first call
+
+    @property
+    def phase(self) -> float:
+        return float(self._phase[0])
 
     def tick(self) -> bool:
-        if self.phase >= 1.0 - 1e-9:
-            self.phase -= 1.0
-            self.phase += self.ratio
-            return True
-        self.phase += self.ratio
-        return False
+        return bool(core.divider_tick(self._phase, 0, self.ratio))
 
 
 class PX4Controller:
     """PX4-like multicopter flight controller (module docstring).
+
+    A thin wrapper over the compiled cores of :mod:`sim.control.core`: the parameters are one
+    read-only blob (:func:`~sim.control.core.pack_controller`, ``self.blob``) and the whole state is
+    one float64 row (``self.state``, :data:`~sim.control.core.N_STATE` values, named offsets
+    ``core.S_*``); :meth:`step` calls :func:`~sim.control.core.controller_step_ex`. The component
+    attributes (``position_control``, ``rate_control``, ``hte``, ``land_detector``) are views of
+    their sections of that state.
 
     Parameters
     ----------
@@ -208,48 +213,27 @@ class PX4Controller:
             raise ValidationError(f"PX4Controller: hover_thrust must be in (0, 1), got {h0!r}")
         self.allocation = allocation_matrix(p.mixer.geometry)
         self.n_rotors = self.allocation.shape[0]
-        self.position_control = PositionController(p.position)
-        self.position_control.hover_thrust = h0
-        self.rate_control = RateController(p.rate, min(p.loops.rate_hz, step_hz))
-        self.hte = HoverThrustEstimator(p.hover_thrust_estimator, h0)
-        self.land_detector = LandDetector(p.land_detector)
-        # a loop cannot run faster than step() is called: faster rates are capped at step_hz
-        self._div_rate = _Divider(min(p.loops.rate_hz, step_hz), step_hz)
-        self._div_att = _Divider(min(p.loops.attitude_hz, step_hz), step_hz)
-        self._div_pos = _Divider(min(p.loops.position_hz, step_hz), step_hz)
-        self._dt_pos = 1.0 / min(p.loops.position_hz, step_hz)
-        self._vel_deriv_alpha = self._dt_pos / (
-            self._dt_pos + 1.0 / (2 * math.pi * p.position.vel_deriv_cutoff_hz)
+        self.blob = core.pack_controller(p, self.step_hz, h0)
+        self.state = np.zeros(core.N_STATE)
+        core.init_state(self.blob, self.state)
+        b, st = self.blob, self.state
+        self.position_control = PositionController(p.position, _section=(b, core.B_POS, st, core.S_POS))
+        self.rate_control = RateController(
+            p.rate, min(p.loops.rate_hz, self.step_hz), _section=(b, core.B_RATE, st, core.S_RATE)
         )
-        self.mode = FlightMode.DISARMED
-        self.status = ControllerStatus(hover_thrust=h0)
-        self._t = 0.0
-        self._mode_since = 0.0
-        self._armed_at = -math.inf
-        self._requests: list[tuple[str, float | None, float | None]] = []
-        self._home = np.zeros(3)
-        self._hold_xy = np.zeros(2)
-        self._hold_yaw = 0.0
-        self._takeoff_target_z = 0.0
-        self._airborne = False
-        self._prev_vel: np.ndarray | None = None
-        self._vel_dot = np.zeros(3)
-        self._thrust_ned = np.array([0.0, 0.0, -h0])
-        self._yaw_sp = 0.0
-        self._yaw_rate_ff = 0.0
-        self._q_sp = np.array([1.0, 0.0, 0.0, 0.0])
-        self._collective = 0.0
-        self._rate_sp = np.zeros(3)
-        self._sat_pos = np.zeros(4, dtype=bool)
-        self._sat_neg = np.zeros(4, dtype=bool)
-        self._command = np.zeros(self.n_rotors)
-        self._vz_sp_last = 0.0
-        self._force_loops = False
+        self.hte = HoverThrustEstimator(
+            p.hover_thrust_estimator, h0, _section=(b, core.B_HTE, st, core.S_HTE)
+        )
+        self.land_detector = LandDetector(p.land_detector, _section=(b, core.B_LD, st, core.S_LD))
+        self._status = ControllerStatus(hover_thrust=h0)
+        self._cmd = np.zeros(self.n_rotors)
+        self._sp = np.full(core.SP_WIDTH, np.nan)
+        self._no_acc = np.zeros(3)
 
     # ------------------------------------------------------------------ requests
     def arm(self) -> None:
         """Arm at the next step (from DISARMED)."""
-        self._requests.append(("arm", None, None))
+        core.request(self.blob, self.state, core.REQ_ARM, math.nan)
 
     def takeoff(self, height: float | None = None, target_z: float | None = None) -> None:
         """Take off (from IDLE) to ``target_z`` (NED, m) or ``height`` m above the current position.
@@ -261,50 +245,47 @@ class PX4Controller:
             raise ValidationError(f"PX4Controller.takeoff: target_z must be finite, got {target_z!r}")
         if height is not None and not (math.isfinite(height) and height > 0):
             raise ValidationError(f"PX4Controller.takeoff: height must be > 0 m, got {height!r}")
-        self._requests.append(("takeoff", height, target_z))
+        if target_z is not None:
+            core.request(self.blob, self.state, core.REQ_TAKEOFF, float(target_z))
+        elif height is not None:
+            core.request(self.blob, self.state, core.REQ_TAKEOFF_HEIGHT, float(height))
+        else:
+            core.request(self.blob, self.state, core.REQ_TAKEOFF, math.nan)
 
     def land(self) -> None:
         """Land where the vehicle is (from FLIGHT or TAKEOFF)."""
-        self._requests.append(("land", None, None))
+        core.request(self.blob, self.state, core.REQ_LAND, math.nan)
 
     def disarm(self) -> None:
         """Disarm at once (kill); normally the controller disarms itself after landing."""
-        self._requests.append(("disarm", None, None))
+        core.request(self.blob, self.state, core.REQ_DISARM, math.nan)
+
+    @property
+    def mode(self) -> FlightMode:
+        return FlightMode(int(self.state[core.S_MODE]))
 
     @property
     def hover_thrust(self) -> float:
-        return self.position_control.hover_thrust
+        return float(self.state[core.S_POS + core.PS_HOVER])
 
-    def _enter(self, mode: FlightMode) -> None:
-        self.mode = mode
-        self._mode_since = self._t
-
-    def _handle_requests(self, position: np.ndarray, q: np.ndarray) -> None:
-        tl = self.params.takeoff_land
-        for req, height, target_z in self._requests:
-            if req == "arm" and self.mode == FlightMode.DISARMED:
-                self._enter(FlightMode.IDLE)
-                self._armed_at = self._t
-            elif req == "disarm":
-                self._enter(FlightMode.DISARMED)
-            elif req == "takeoff" and self.mode == FlightMode.IDLE:
-                self._home = position.copy()
-                self._hold_xy = position[:2].copy()
-                self._hold_yaw = yaw_from_q(q)
-                if target_z is not None:
-                    self._takeoff_target_z = min(float(target_z), float(position[2]) - tl.liftoff_height * 2)
-                else:
-                    self._takeoff_target_z = float(position[2]) - (
-                        tl.takeoff_height if height is None else height
-                    )
-                self._airborne = False
-                self._enter(FlightMode.TAKEOFF)
-            elif req == "land" and self.mode in (FlightMode.FLIGHT, FlightMode.TAKEOFF):
-                self._hold_xy = position[:2].copy()
-                self._hold_yaw = yaw_from_q(q)
-                self.land_detector.reset()
-                self._enter(FlightMode.LANDING)
-        self._requests.clear()
+    @property
+    def status(self) -> ControllerStatus:
+        """Internal signals after the last step (refreshed from the state row on each access)."""
+        st = self.state
+        s = self._status
+        n = self.n_rotors
+        s.mode = FlightMode(int(st[core.S_ST_MODE]))
+        s.thrust_sp_ned = st[core.S_ST_THRUST : core.S_ST_THRUST + 3].copy()
+        s.q_sp = st[core.S_ST_QSP : core.S_ST_QSP + 4].copy()
+        s.rate_sp_frd = st[core.S_ST_RATE_SP : core.S_ST_RATE_SP + 3].copy()
+        s.torque_sp = st[core.S_ST_TORQUE : core.S_ST_TORQUE + 3].copy()
+        s.collective_thrust = float(st[core.S_ST_COLL])
+        s.motor_thrust = st[core.S_ST_U : core.S_ST_U + n].copy()
+        s.hover_thrust = float(st[core.S_ST_HOVER])
+        s.ground_contact = bool(st[core.S_ST_GC] != 0.0)
+        s.maybe_landed = bool(st[core.S_ST_ML] != 0.0)
+        s.landed = bool(st[core.S_ST_LD] != 0.0)
+        return s
 
     # ------------------------------------------------------------------ main step
     def step(
@@ -325,205 +306,30 @@ class PX4Controller:
         (default: filtered derivative of ``velocity_ned``). ``setpoint`` is followed in FLIGHT.
         The mode of the step is ``self.mode`` afterwards.
         """
-        p = self.params
-        tl = p.takeoff_land
-        dt = 1.0 / self.step_hz
-        pos = np.asarray(position_ned, dtype=float)
-        vel = np.asarray(velocity_ned, dtype=float)
-        q = np.asarray(q_ned_frd, dtype=float)
-        gyro = np.asarray(gyro_frd, dtype=float)
-        if self._requests:
-            self._handle_requests(pos, q)
-
-        run_rate = self._div_rate.tick()
-        run_att = self._div_att.tick()
-        run_pos = self._div_pos.tick()
-        if self._force_loops:
-            run_rate = run_att = run_pos = True
-
-        mode = self.mode
-        # automatic transitions
-        if mode == FlightMode.LANDED and self._t - self._mode_since >= tl.disarm_delay - 1e-9:
-            self._enter(FlightMode.DISARMED)
-            mode = self.mode
-        if mode == FlightMode.TAKEOFF and not self._airborne and self._home[2] - pos[2] > tl.liftoff_height:
-            self._airborne = True
-
-        on_ground = mode in (FlightMode.DISARMED, FlightMode.IDLE, FlightMode.LANDED) or (
-            mode == FlightMode.TAKEOFF and not self._airborne
+        sp = self._sp
+        if setpoint is not None:
+            sp[0:3] = setpoint.position
+            sp[3:6] = setpoint.velocity
+            sp[6:9] = setpoint.acceleration
+            sp[9] = setpoint.yaw
+            sp[10] = setpoint.yaw_rate
+        acc = (
+            self._no_acc if acceleration_ned is None else np.ascontiguousarray(acceleration_ned, dtype=float)
         )
-
-        if mode in (FlightMode.DISARMED, FlightMode.IDLE, FlightMode.LANDED) or (
-            mode == FlightMode.TAKEOFF and self._t - self._armed_at < tl.spoolup_time
-        ):
-            self.position_control.reset_integral()
-            self.rate_control.reset_integral()
-            self._thrust_ned = np.array([0.0, 0.0, -self.hover_thrust])
-            self._prev_vel = None
-            cmd = 0.0 if mode == FlightMode.DISARMED else p.mixer.idle_command
-            self._command = np.full(self.n_rotors, cmd)
-            # keep the rate filters warm
-            if run_rate:
-                self.rate_control.update(np.zeros(3), gyro, landed=True)
-            self._finish_status(mode, np.zeros(self.n_rotors), np.zeros(3), 0.0)
-            self._force_loops = True  # run every loop on the first step that flies
-            self._t += dt
-            return self._command.copy()
-        self._force_loops = False
-
-        # ---------------------------------------------------------------- position loop
-        if run_pos:
-            self._position_loop(mode, pos, vel, q, gyro, setpoint, acceleration_ned, on_ground)
-            mode = self.mode
-
-        # ---------------------------------------------------------------- attitude loop
-        if run_att:
-            self._rate_sp = attitude_control(q, self._q_sp, self._yaw_rate_ff, p.attitude)
-
-        # ---------------------------------------------------------------- rate loop + mixer
-        if run_rate:
-            torque = self.rate_control.update(
-                self._rate_sp, gyro, landed=on_ground, sat_pos=self._sat_pos, sat_neg=self._sat_neg
-            )
-            u, self._sat_pos, self._sat_neg = mix(torque, self._collective, self.allocation, p.mixer.airmode)
-            cmd = command_from_thrust(u, p.mixer.thr_mdl_fac)
-            self._command = np.clip(np.maximum(cmd, p.mixer.idle_command), 0.0, 1.0)
-            self._finish_status(mode, u, torque, self._collective)
-        self._t += dt
-        return self._command.copy()
-
-    def _position_loop(
-        self,
-        mode: FlightMode,
-        pos: np.ndarray,
-        vel: np.ndarray,
-        q: np.ndarray,
-        gyro: np.ndarray,
-        setpoint: Setpoint | None,
-        acceleration_ned: np.ndarray | None,
-        on_ground: bool,
-    ) -> None:
-        p = self.params
-        tl = p.takeoff_land
-        pc = self.position_control
-        dt = self._dt_pos
-        # velocity derivative (PX4 uses the EKF acceleration, low-passed at MPC_VELD_LP)
-        if acceleration_ned is not None:
-            raw_acc = np.asarray(acceleration_ned, dtype=float)
-        elif self._prev_vel is not None:
-            raw_acc = (vel - self._prev_vel) / dt
-        else:
-            raw_acc = np.zeros(3)
-        self._prev_vel = vel.copy()
-        self._vel_dot = self._vel_dot + self._vel_deriv_alpha * (raw_acc - self._vel_dot)
-
-        nan3 = np.full(3, np.nan)
-        pos_sp, vel_sp, acc_sp = nan3, nan3, nan3
-        yaw_sp, yaw_rate = self._hold_yaw, 0.0
-        vel_limits = None
-        thr_min = None
-        freeze = on_ground
-        pc.tilt_max = p.position.tilt_max_air
-
-        if mode == FlightMode.TAKEOFF:
-            tau = self._t - max(self._mode_since, self._armed_at + tl.spoolup_time)
-            vz0 = G / p.position.z_vel_p  # velocity setpoint that gives zero thrust with P alone
-            frac = min(tau / tl.takeoff_ramp_time, 1.0)
-            vz_ramp = vz0 + (-tl.takeoff_speed - vz0) * frac
-            pos_sp = np.array([self._hold_xy[0], self._hold_xy[1], self._takeoff_target_z])
-            vz_pos = p.position.z_p * (self._takeoff_target_z - float(pos[2]))
-            vz = max(vz_pos, vz_ramp)
-            vel_sp = np.array([np.nan, np.nan, vz])
-            pos_sp = np.array([pos_sp[0], pos_sp[1], np.nan])
-            vel_limits = (p.position.xy_vel_max, tl.takeoff_speed, p.position.z_vel_max_dn)
-            if not self._airborne:
-                pc.tilt_max = p.position.tilt_max_land
-                thr_min = 0.0  # PX4 ramps from zero thrust on takeoff
-            if abs(float(pos[2]) - self._takeoff_target_z) < tl.takeoff_tolerance and self._airborne:
-                self._enter(FlightMode.FLIGHT)
-        elif mode == FlightMode.FLIGHT:
-            if setpoint is not None:
-                pos_sp = np.asarray(setpoint.position, dtype=float)
-                vel_sp = np.asarray(setpoint.velocity, dtype=float)
-                acc_sp = np.asarray(setpoint.acceleration, dtype=float)
-                yaw_sp = setpoint.yaw if math.isfinite(setpoint.yaw) else yaw_from_q(q)
-                yaw_rate = setpoint.yaw_rate if math.isfinite(setpoint.yaw_rate) else 0.0
-                if not (np.any(np.isfinite(pos_sp)) or np.any(np.isfinite(vel_sp))):
-                    pos_sp = np.array([self._hold_xy[0], self._hold_xy[1], pos[2]])
-                self._hold_xy = pos[:2].copy()
-                self._hold_yaw = yaw_sp
-            else:
-                pos_sp = np.array([self._hold_xy[0], self._hold_xy[1], self._takeoff_target_z])
-        elif mode == FlightMode.LANDING:
-            pos_sp = np.array([self._hold_xy[0], self._hold_xy[1], np.nan])
-            vel_sp = np.array([np.nan, np.nan, tl.land_speed])
-            gc, ml, ld = self.land_detector.update(
-                dt,
-                vel,
-                gyro,
-                self._collective,
-                tl.land_speed,
-                pc.hover_thrust,
-                p.position.thr_min,
-            )
-            if gc:
-                thr_min = 0.0  # PX4 lowers the minimum thrust on ground contact
-            if ld:
-                self._enter(FlightMode.LANDED)
-                self._collective = 0.0
-                return
-            if ml:
-                # PX4: on maybe-landed the thrust setpoint is set to zero
-                pc.reset_integral()
-                self._thrust_ned = np.array([0.0, 0.0, -1e-3])
-                self._q_sp, _ = thrust_to_attitude(self._thrust_ned, yaw_sp)
-                self._collective = 0.0
-                self._yaw_rate_ff = 0.0
-                return
-
-        self._vz_sp_last = float(vel_sp[2]) if math.isfinite(vel_sp[2]) else 0.0
-        thr = pc.update(
-            pos,
-            vel,
-            self._vel_dot,
-            pos_sp,
-            vel_sp,
-            acc_sp,
-            dt,
-            freeze_integral=freeze,
-            vel_limits=vel_limits,
-            thr_min=thr_min,
+        core.controller_step_ex(
+            self.blob,
+            self.state,
+            np.ascontiguousarray(position_ned, dtype=float),
+            np.ascontiguousarray(velocity_ned, dtype=float),
+            np.ascontiguousarray(q_ned_frd, dtype=float),
+            np.ascontiguousarray(gyro_frd, dtype=float),
+            sp,
+            setpoint is not None,
+            acc,
+            acceleration_ned is not None,
+            self._cmd,
         )
-        if on_ground:
-            pc.reset_integral()
-
-        # hover thrust estimate while airborne
-        if not on_ground and mode in (FlightMode.TAKEOFF, FlightMode.FLIGHT, FlightMode.LANDING):
-            if not self.land_detector.ground_contact.state:
-                acc_up = -float(self._vel_dot[2])
-                thrust_up = -float(thr[2])
-                h_new = self.hte.update(acc_up, thrust_up, dt)
-                if abs(h_new - pc.hover_thrust) > 1e-6:
-                    pc.update_hover_thrust(h_new)
-
-        self._thrust_ned = thr
-        self._yaw_sp = yaw_sp
-        self._yaw_rate_ff = yaw_rate
-        self._q_sp, self._collective = thrust_to_attitude(thr, yaw_sp)
-
-    def _finish_status(self, mode: FlightMode, u: np.ndarray, torque: np.ndarray, collective: float) -> None:
-        s = self.status
-        s.mode = mode
-        s.thrust_sp_ned = self._thrust_ned
-        s.q_sp = self._q_sp
-        s.rate_sp_frd = self._rate_sp
-        s.torque_sp = torque
-        s.collective_thrust = collective
-        s.motor_thrust = u
-        s.hover_thrust = self.position_control.hover_thrust
-        s.ground_contact = self.land_detector.ground_contact.state
-        s.maybe_landed = self.land_detector.maybe_landed.state
-        s.landed = self.land_detector.landed.state
+        return self._cmd.copy()
 
 
 def hover_thrust_from_commands(commands: np.ndarray, thr_mdl_fac: float) -> float:
