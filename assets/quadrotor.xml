@@ -14,15 +14,17 @@
   assets/quadrotor.toml ([body] section), so that every geom here is massless and visual, except the
   four feet, which are the only collision geoms of the vehicle.
 
-  Integrator: implicitfast. The rotor, drag and ground forces are computed outside MuJoCo once per
-  step and held over the step (xfrc_applied), so RK4's intermediate stages would re-use the same
-  forces and buy no accuracy for 4x the cost; for this model (no joint damping, no actuators)
-  implicitfast reduces to semi-implicit Euler, which is stable with the soft foot contacts at 1 ms.
+  Integrator: Euler (MuJoCo's semi-implicit Euler). The rotor, drag and ground forces are computed
+  outside MuJoCo once per step and held over the step (xfrc_applied), so RK4's intermediate stages
+  would re-use the same forces and buy no accuracy for 4x the cost; with no joint damping and no
+  actuators, implicitfast reduces to the same semi-implicit Euler update, and costs more
+  (mj_step on this model, measured: 2.3 against 2.0 us per step in the air, 5.4 against 4.4 us on
+  the feet). It is stable with the soft foot contacts at 1 ms.
   Fluid drag of MuJoCo is off (density = viscosity = 0): drag is the parasitic_drag effect.
 -->
 <mujoco model="aio_quadrotor">
   <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
-  <option timestep="0.001" gravity="0 0 -9.81" density="0" viscosity="0" integrator="implicitfast"
+  <option timestep="0.001" gravity="0 0 -9.81" density="0" viscosity="0" integrator="Euler"
           cone="pyramidal"/>
 
   <visual>

@@ -18,7 +18,14 @@ In one run, with ``time.perf_counter`` (best of ``--repeats``):
 (e) RotorPy (PyPI ``rotorpy``) flying 60 s at the same physics rate, in its own virtual
     environment (``bench/.venv-rotorpy``, created with pip on first use, or ``$ROTORPY_PYTHON``),
     through ``bench/rotorpy_flight.py``; our flight's real-time factor divided by RotorPy's;
-(f) flights per minute of ``aio generate --workers 2`` (4 manual flights of 20 s, a fresh folder).
+(f) flights per minute of ``aio generate --workers 2`` (4 manual flights of 20 s, a fresh folder);
+(g) the batched mode (:func:`sim.flight.fly_batch`: ``N`` vehicles in one MuJoCo model, the
+    effects and the controllers of all of them in one compiled loop): ``N`` manual flights of the
+    same length as (d), the aggregate real-time factor (``N`` x flight time / wall time) with and
+    without the sensor streams, for each ``--batch`` size; then the same with two processes, one
+    batch each (``--workers 2``, the machine's two cores).
+
+(d) and (g) fly with every dynamics effect, Dryden wind included, as (a).
 
 Run: ``python bench/bench_sim_speed.py [--steps N] [--repeats R] [--no-flight] [--no-rotorpy]``
 """
@@ -79,6 +86,11 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5, help="repeats, best kept (default 5)")
     ap.add_argument("--no-flight", action="store_true", help="skip (d) and (f)")
     ap.add_argument("--no-rotorpy", action="store_true", help="skip (e)")
+    ap.add_argument("--no-batch", action="store_true", help="skip (g)")
+    ap.add_argument(
+        "--batch", type=int, nargs="+", default=[16, 64], help="batch sizes for (g) (default 16 64)"
+    )
+    ap.add_argument("--flight-s", type=float, default=60.0, help="manual plan length of (d), (g) (s)")
     args = ap.parse_args()
     n, reps = args.steps, args.repeats
 
@@ -164,11 +176,17 @@ def main() -> None:
 
     if args.no_flight:
         return
-    flight_rtf, flight_us = full_flight()
+    d = full_flight(config, args.flight_s)
     print(
-        f"  (d) 60 s manual flight, every effect and sensor: {flight_us:7.2f} us per physics step, "
-        f"real-time factor {flight_rtf:6.1f}x, ratio to bare mj_step {flight_us / bare_us:6.1f}"
+        f"  (d) {args.flight_s:.0f} s manual plan ({d['duration']:.1f} s floor to floor), every effect "
+        f"and sensor: {d['us']:7.2f} us per physics step, real-time factor {d['rtf']:6.1f}x, "
+        f"ratio to bare mj_step {d['us'] / bare_us:6.1f}"
     )
+    print(
+        f"      of which sensors (bulk) {d['sensor_us']:6.2f} us/step; without them "
+        f"{d['us'] - d['sensor_us']:6.2f} us/step, real-time factor {d['rtf_no_sensors']:6.1f}x"
+    )
+    flight_rtf = d["rtf"]
     if not args.no_rotorpy:
         rp = rotorpy_flight(60.0, config.physics_rate_hz)
         if rp is None:
@@ -181,20 +199,98 @@ def main() -> None:
             )
     per_min = generate_rate()
     print(f"  (f) aio generate --workers 2: {per_min:5.2f} flights per minute (manual, 20 s plan each)")
+    if args.no_batch:
+        return
+    for size in args.batch:
+        g = batch_flights(config, size, args.flight_s)
+        print(
+            f"  (g) batch of {size:3d} in one model: aggregate real-time factor {g['rtf']:7.1f}x with "
+            f"sensors, {g['rtf_no_sensors']:7.1f}x without ({g['us_no_sensors']:5.2f} us per "
+            f"vehicle-step), ratio to (d) {g['rtf'] / flight_rtf:5.1f}"
+        )
+    size = args.batch[-1]
+    two = two_processes(size, args.flight_s)
+    print(
+        f"      two processes, a batch of {size} each: aggregate real-time factor {two['rtf']:7.1f}x "
+        f"with sensors, {two['rtf_no_sensors']:7.1f}x without"
+    )
 
 
-def full_flight() -> tuple[float, float]:
-    """Real-time factor and cost per physics step of one 60 s manual flight (after a warm-up)."""
-    from sim.flight import fly
+def _scripts(n: int, plan_s: float, first_seed: int = 0) -> list:
     from sim.pilots import FlightScript, ManualPilot
 
-    fly(FlightScript(ManualPilot(1, duration=1.0)), seed=1)  # compile and warm up
-    script = FlightScript(ManualPilot(0, duration=60.0))
+    return [FlightScript(ManualPilot(first_seed + i, duration=plan_s)) for i in range(n)]
+
+
+def full_flight(config: SimConfig, plan_s: float) -> dict:
+    """One manual flight through ``sim.flight.fly`` (after a warm-up): real-time factor, cost per
+    physics step, and the part of it spent producing the sensor streams (timed again alone)."""
+    from flightlog import Flight
+    from sim.flight import fly
+    from sim.sensors import SensorSuiteParams, simulate_sensors
+
+    fly(_scripts(1, 1.0, 1)[0], config=config, seed=1)  # compile and warm up
+    script = _scripts(1, plan_s)[0]
     t0 = time.perf_counter()
-    flight = fly(script, seed=0)
+    flight = fly(script, config=config, seed=0)
     wall = time.perf_counter() - t0
     steps = len(flight["truth"])
-    return flight.duration / wall, wall / steps * 1e6
+    truth_only = Flight([flight["truth"]], flight.metadata)
+    t0 = time.perf_counter()
+    simulate_sensors(truth_only, SensorSuiteParams(), seed=0)
+    t_sens = time.perf_counter() - t0
+    return {
+        "duration": flight.duration,
+        "rtf": flight.duration / wall,
+        "us": wall / steps * 1e6,
+        "sensor_us": t_sens / steps * 1e6,
+        "rtf_no_sensors": flight.duration / (wall - t_sens),
+    }
+
+
+def batch_flights(config: SimConfig, size: int, plan_s: float, first_seed: int = 0) -> dict:
+    """``size`` manual flights through ``sim.flight.fly_batch``, with and without the sensors."""
+    from sim.flight import fly_batch
+
+    fly_batch(_scripts(2, 1.0, 1), config=config, seeds=[1, 2])  # compile and warm up
+    scripts = _scripts(size, plan_s, first_seed)
+    seeds = list(range(first_seed, first_seed + size))
+    t0 = time.perf_counter()
+    flights = fly_batch(scripts, config=config, seeds=seeds, with_sensors=False)
+    wall_ns = time.perf_counter() - t0
+    total = sum(f.duration for f in flights)
+    steps = sum(len(f["truth"]) for f in flights)
+    del flights
+    t0 = time.perf_counter()
+    flights = fly_batch(scripts, config=config, seeds=seeds)
+    wall = time.perf_counter() - t0
+    del flights
+    return {
+        "rtf": total / wall,
+        "rtf_no_sensors": total / wall_ns,
+        "us_no_sensors": wall_ns / steps * 1e6,
+        "flight_s": total,
+    }
+
+
+def _batch_worker(args: tuple) -> dict:
+    size, plan_s, first_seed = args
+    vehicle = load_vehicle(overrides={"wind": {"mode": "dryden", "mean": [1.0, 0.0, 0.0]}})
+    config = SimConfig.from_effects_spec("all:dynamics", vehicle=vehicle)
+    return batch_flights(config, size, plan_s, first_seed)
+
+
+def two_processes(size: int, plan_s: float) -> dict:
+    """Two processes running :func:`batch_flights` at once (different seeds): the aggregate rate,
+    taken as the sum of the two processes' rates (they run concurrently for the same time)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(2) as pool:
+        res = list(pool.map(_batch_worker, [(size, plan_s, 0), (size, plan_s, 10_000)]))
+    return {
+        "rtf": sum(r["rtf"] for r in res),
+        "rtf_no_sensors": sum(r["rtf_no_sensors"] for r in res),
+    }
 
 
 def _rotorpy_python() -> str | None:

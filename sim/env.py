@@ -34,7 +34,6 @@ Flight for ``aio view``).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict
 from typing import Any
 
 import gymnasium as gym
@@ -46,7 +45,7 @@ from .control.attitude import RateController, attitude_control, q_from_euler
 from .control.mixer import command_from_thrust, mix
 from .control.px4 import FlightMode, Setpoint
 from .estimates import ControllerInputs, EstimatorParams
-from .sensors import SensorSuiteModel, SensorSuiteParams, simulate_sensors
+from .sensors import SensorSuiteModel, SensorSuiteParams
 from .simulator import Simulator
 from .vehicle import SimConfig
 
@@ -91,6 +90,7 @@ class QuadrotorEnv(gym.Env):
         takeoff_target_z: float | None = None,
         start_ned: tuple[float, float] = (0.0, 0.0),
         start_yaw: float = 0.0,
+        land_at: float = math.inf,
     ) -> None:
         if action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
@@ -106,6 +106,7 @@ class QuadrotorEnv(gym.Env):
         self.arm_at = float(arm_at)
         self.takeoff_at = float(takeoff_at)
         self.takeoff_target_z = takeoff_target_z
+        self.land_at = float(land_at)
         self.start_ned = (float(start_ned[0]), float(start_ned[1]))
         self.start_yaw = float(start_yaw)
         self.physics_per_step = max(int(round(self.config.physics_rate_hz / step_hz)), 1)
@@ -117,7 +118,11 @@ class QuadrotorEnv(gym.Env):
         self._size = (int(height), int(width))
         self._renderer = None
         self._setpoint: Setpoint | None = None
+        self._sp_table: tuple[float, float, np.ndarray] | None = None
         self.sim = Simulator(self.config)
+        #: the compiled loop (sim.loop) flies the position and motor modes unless the exact rotor
+        #: solver is selected, which only the per-step Python path can evaluate
+        self._compiled = self.config.vehicle.rotor.solver == "table"
         self._ctl_params, self._hover = controller_params_for_vehicle(self.config.vehicle)
 
         if action_mode == "motors":
@@ -170,7 +175,9 @@ class QuadrotorEnv(gym.Env):
         )
         self.rates = RateController(self._ctl_params.rate, self.config.physics_rate_hz)
         self._armed = self._took_off = False
-        self._modes: list[int] = []
+        self._modes: list[np.ndarray] = []
+        #: compiled loop: [armed, took off, last mode] (sim.loop.run_controlled)
+        self._flags = np.zeros((1, 3))
         self.steps = 0
         return self._observation(), self._info()
 
@@ -180,10 +187,19 @@ class QuadrotorEnv(gym.Env):
             raise ValueError(f"action must be {self.action_space.shape} finite numbers, got {action!r}")
         a = np.clip(a, self.action_space.low, self.action_space.high)
         start = self.sim.n_recorded
-        for _ in range(self.physics_per_step):
-            command = self._command(a)
-            self._modes.append(int(self.controller.mode))
-            self.sim.step(command)
+        n = self.physics_per_step
+        if self._compiled and self.action_mode == "position":
+            self._fly_compiled(a, n)
+        elif self._compiled and self.action_mode == "motors":
+            self.sim.advance(np.broadcast_to(a, (n, 4)))
+        else:
+            modes = np.empty(n, dtype=np.int32)
+            for k in range(n):
+                command = self._command(a)
+                modes[k] = int(self.controller.mode)
+                self.sim.step(command)
+            if self.action_mode == "position":
+                self._modes.append(modes)
         if self.sensors is not None:
             self._feed_sensors(self.sim.truth_arrays(start))
         self.steps += 1
@@ -250,32 +266,19 @@ class QuadrotorEnv(gym.Env):
         """The episode so far as a Flight: truth, every sensor stream, the controller's mode and land
         detector. Without streamed sensors they are produced in bulk now from the same seed, which
         gives the same numbers (the sensor models' bulk and streaming forms are identical)."""
-        from flightlog import FieldSpec, Flight, Stream
+        from .flight import flight_from_truth
 
-        truth = self.sim.truth_stream()
-        if self.sensors is not None:
-            streams = self.sensors.streams()
-        else:
-            streams = simulate_sensors(self.sim.flight(), self.sensor_params, seed=self._sensor_seed)
-        modes = np.asarray(self._modes, dtype=np.int32)
-        landed = np.isin(modes, [int(FlightMode.DISARMED), int(FlightMode.IDLE), int(FlightMode.LANDED)])
-        extra = []
-        if self.action_mode == "position" and modes.size:
-            t = truth.t[: modes.size]
-            extra = [
-                Stream("fc_mode", t, {"mode": modes}, {"mode": FieldSpec("label", "", "hold")}),
-                Stream("land_detected", t, {"landed": landed}, {"landed": "bool"}),
-            ]
-        meta = dict(self.sim.metadata())
-        meta.update(
-            {
-                "sensors": streams.metadata,
-                "estimator": asdict(self.estimator),
-                "action_mode": self.action_mode,
-                "fc_modes": {m.name: int(m) for m in FlightMode},
-            }
+        modes = np.concatenate(self._modes) if self._modes else np.zeros(0, dtype=np.int32)
+        return flight_from_truth(
+            self.sim.truth_stream(),
+            self.sim.metadata(),
+            self.sensor_params,
+            self._sensor_seed,
+            modes if self.action_mode == "position" else None,
+            self.estimator,
+            self.action_mode,
+            streams=self.sensors.streams() if self.sensors is not None else None,
         )
-        return Flight([truth, *streams.values(), *extra], meta)
 
     def _command(self, a: np.ndarray) -> np.ndarray:
         """ESC commands for one physics step; the controller is fed estimates, never truth."""
@@ -301,12 +304,61 @@ class QuadrotorEnv(gym.Env):
             z = self.takeoff_target_z if self.takeoff_target_z is not None else -self.hover_height
             ctl.takeoff(target_z=float(z))
             self._took_off = True
-        if a[4] > 0.5 and ctl.mode in (FlightMode.FLIGHT, FlightMode.TAKEOFF):
+        if (a[4] > 0.5 or t >= self.land_at - 1e-9) and ctl.mode in (FlightMode.FLIGHT, FlightMode.TAKEOFF):
             ctl.land()
         sp = (
             self._setpoint if self._setpoint is not None else Setpoint(position=a[:3].copy(), yaw=float(a[3]))
         )
         return ctl.step(pos, vel, q, gyro, sp)
+
+    def _fly_compiled(self, a: np.ndarray, n: int) -> None:
+        """Position mode through the compiled loop (:func:`sim.loop.run_controlled`): the same
+        schedule as :meth:`_command` (arm, take off, land on request or at ``land_at``)."""
+        from . import loop
+
+        sim = self.sim
+        t = sim.time
+        if self._sp_table is not None:
+            t0, dt_sp, table = self._sp_table
+        else:
+            t0, dt_sp = t, 1.0
+            sp = self._setpoint if self._setpoint is not None else Setpoint(position=a[:3], yaw=float(a[3]))
+            table = _setpoint_rows(sp)
+        z = self.takeoff_target_z if self.takeoff_target_z is not None else -self.hover_height
+        land_at = min(self.land_at, t if a[4] > 0.5 else math.inf)
+        events = np.array([[self.arm_at, self.takeoff_at, land_at, float(z)]])
+        errors = self.inputs.errors(n)[None]
+        modes = np.empty((1, n), dtype=np.int32)
+        ctl, est = self.controller, self.inputs
+        cfuncs, body = sim.loop_physics(n)
+        r = loop.run_controlled(
+            *cfuncs, sim._step_index, n, *body,  # noqa: SLF001 - the simulator's own loop arguments
+            ctl.blob, ctl.state[None], est.state[None], est.delay, est.hold, errors,
+            table[None], t0, dt_sp, events, self._flags, modes,
+        )  # fmt: skip
+        if r < 0:
+            raise FloatingPointError(
+                f"controller produced a non-finite command at t = {t - (r + 1) * sim.dt:.3f} s"
+            )
+        sim._advanced(n, r)  # noqa: SLF001
+        self._armed, self._took_off = bool(self._flags[0, 0]), bool(self._flags[0, 1])
+        self._modes.append(modes[0])
+
+    def set_setpoint_table(self, t0: float, dt: float, table: np.ndarray | None) -> None:
+        """Position mode: follow the setpoint rows ``table`` (n, 11): position (3), velocity (3),
+        acceleration (3) NED, yaw, yaw rate (NaN: not controlled), row ``j`` from time
+        ``t0 + j dt`` on, the last one held; ``None`` goes back to the action or
+        :meth:`set_setpoint`. A pilot with a whole plan flies through the environment this way with
+        long environment steps (see :func:`sim.flight.fly`)."""
+        if table is None:
+            self._sp_table = None
+            return
+        tab = np.ascontiguousarray(table, dtype=np.float64)
+        if tab.ndim != 2 or tab.shape[1] != 11 or tab.shape[0] == 0:
+            raise ValueError(f"setpoint table must be (n, 11), got shape {tab.shape}")
+        if not (math.isfinite(t0) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"setpoint table needs a finite t0 and dt > 0, got {t0!r}, {dt!r}")
+        self._sp_table = (float(t0), float(dt), tab)
 
     def set_setpoint(self, setpoint: Setpoint | None) -> None:
         """Position mode: follow a full setpoint (position, velocity, acceleration, yaw feed-forward)
@@ -351,6 +403,24 @@ class QuadrotorEnv(gym.Env):
             "rotor_speed": self.sim.rotor_speed.copy(),
             "fc_mode": int(self.controller.mode),
         }
+
+
+def _setpoint_rows(sp: Setpoint) -> np.ndarray:
+    """One setpoint as a (1, 11) row of the compiled loop's setpoint table."""
+    row = np.empty((1, 11))
+    row[0, 0:3] = sp.position
+    row[0, 3:6] = sp.velocity
+    row[0, 6:9] = sp.acceleration
+    row[0, 9] = sp.yaw
+    row[0, 10] = sp.yaw_rate
+    return row
+
+
+def setpoint_table(setpoints) -> np.ndarray:
+    """Rows (n, 11) of :class:`sim.pilots.Setpoints` for :meth:`QuadrotorEnv.set_setpoint_table`."""
+    return np.column_stack(
+        [setpoints.position, setpoints.velocity, setpoints.acceleration, setpoints.yaw, setpoints.yaw_rate]
+    )
 
 
 def _yaw(q: np.ndarray) -> float:

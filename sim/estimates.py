@@ -23,10 +23,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.signal import lfilter
 from scipy.spatial.transform import Rotation
-
-from .control.attitude import q_mul
 
 
 @dataclass(frozen=True)
@@ -51,11 +50,61 @@ class EstimatorParams:
     velocity_tau_s: float = 0.5
 
 
+#: columns of one step of the error processes (:meth:`ControllerInputs.errors`)
+E_GYRO, E_Q, E_POS, E_VEL = 0, 3, 7, 10
+N_ERRORS = 13
+#: columns of one step's estimates (:func:`estimate_core`): position, velocity, q, gyro
+N_ESTIMATES = 13
+
+
+def state_width(delay: int) -> int:
+    """Width of an estimator state row: step counter, held position (3), ``delay + 1`` (p, v) slots."""
+    return 4 + 6 * (int(delay) + 1)
+
+
+@njit(cache=True, nogil=True)
+def estimate_core(est, delay, hold, pos, vel, q, gyro, err, out):  # pragma: no cover - compiled
+    """One physics step of the estimate model (module docstring), compiled.
+
+    ``est`` is the state row (:func:`state_width`): ``[k, held position (3), ring of delay + 1
+    (position, velocity) samples]``; ``pos, vel`` (NED), ``q`` (w, x, y, z, FRD -> NED) and
+    ``gyro`` (FRD) the truth of the step; ``err`` (:data:`N_ERRORS`,) the step's errors
+    (:meth:`ControllerInputs.errors`); writes ``[position, velocity, q, gyro]`` into ``out``.
+    Position: truth ``delay`` steps old, sampled every ``hold`` steps, plus white noise; velocity:
+    the delayed truth plus the Gauss-Markov error; attitude: ``q * q_err``; gyro: truth + error.
+    """
+    k = int(est[0])
+    n_slots = delay + 1
+    slot = k % n_slots
+    base = 4 + 6 * slot
+    for c in range(3):
+        est[base + c] = pos[c]
+        est[base + 3 + c] = vel[c]
+    old = (k - delay) % n_slots if k >= delay else 0
+    ob = 4 + 6 * old
+    if k % hold == 0:
+        for c in range(3):
+            est[1 + c] = est[ob + c] + err[E_POS + c]
+    for c in range(3):
+        out[c] = est[1 + c]
+        out[3 + c] = est[ob + 3 + c] + err[E_VEL + c]
+        out[10 + c] = gyro[c] + err[E_GYRO + c]
+    aw, ax, ay, az = q[0], q[1], q[2], q[3]
+    bw, bx, by, bz = err[E_Q], err[E_Q + 1], err[E_Q + 2], err[E_Q + 3]
+    out[6] = aw * bw - ax * bx - ay * by - az * bz
+    out[7] = aw * bx + ax * bw + ay * bz - az * by
+    out[8] = aw * by - ax * bz + ay * bw + az * bx
+    out[9] = aw * bz + ax * by - ay * bx + az * bw
+    est[0] = k + 1
+
+
 class ControllerInputs:
     """The estimates the controller gets at each physics step (module docstring).
 
     Call :meth:`__call__` once per physics step, in order, with the truth of that step; it returns
-    ``(position_ned, velocity_ned, q_ned_frd, gyro_frd)``.
+    ``(position_ned, velocity_ned, q_ned_frd, gyro_frd)``. The compiled flight loop
+    (:mod:`sim.loop`) instead takes :meth:`errors` for a run of steps and the state row
+    :attr:`state` and calls :func:`estimate_core` itself; both give the same numbers.
     """
 
     BLOCK = 4096
@@ -76,11 +125,11 @@ class ControllerInputs:
         self._vel_state = self.rng.standard_normal(3) * p.velocity_noise_m_s
         self.delay = max(int(round(p.position_latency_s / self.dt)), 0)
         self.hold = max(int(round(1.0 / (p.position_rate_hz * self.dt))), 1)
-        self._hist_p = np.zeros((self.delay + 1, 3))
-        self._hist_v = np.zeros((self.delay + 1, 3))
-        self._pos = np.zeros(3)
-        self._k = 0
-        self._j = self.BLOCK  # index inside the current block
+        #: the estimator's state row (:func:`estimate_core`)
+        self.state = np.zeros(state_width(self.delay))
+        self._block = np.zeros((0, N_ERRORS))
+        self._j = 0  # index inside the current block
+        self._out = np.zeros(N_ESTIMATES)
 
     def _gauss_markov(self, state: np.ndarray, a: float, sigma: np.ndarray, n: int) -> np.ndarray:
         w = self.rng.standard_normal((n, 3)) * sigma * math.sqrt(1.0 - a * a)
@@ -89,30 +138,48 @@ class ControllerInputs:
 
     def _next_block(self) -> None:
         n = self.BLOCK
-        self._gyro = self.rng.standard_normal((n, 3)) * self._gyro_sigma + self._gyro_bias
+        b = np.empty((n, N_ERRORS))
+        b[:, E_GYRO : E_GYRO + 3] = self.rng.standard_normal((n, 3)) * self._gyro_sigma + self._gyro_bias
         att = self._gauss_markov(self._att_state, self._a_att, self._att_sigma, n)
         self._att_state = att[-1].copy()
-        self._q_err = Rotation.from_rotvec(att).as_quat(scalar_first=True)
-        self._pos_err = self.rng.standard_normal((n, 3)) * self.p.position_noise_m
+        b[:, E_Q : E_Q + 4] = Rotation.from_rotvec(att).as_quat(scalar_first=True)
+        b[:, E_POS : E_POS + 3] = self.rng.standard_normal((n, 3)) * self.p.position_noise_m
         vel = self._gauss_markov(self._vel_state, self._a_vel, np.full(3, self.p.velocity_noise_m_s), n)
         self._vel_state = vel[-1].copy()
-        self._vel_err = vel
+        b[:, E_VEL : E_VEL + 3] = vel
+        self._block = b
         self._j = 0
 
+    def errors(self, n: int) -> np.ndarray:
+        """The error processes of the next ``n`` steps, (n, :data:`N_ERRORS`): gyro error (3),
+        attitude error quaternion (4), position noise (3), velocity error (3); drawn in blocks of
+        :attr:`BLOCK` steps, so the numbers do not depend on how the steps are split."""
+        out = np.empty((n, N_ERRORS))
+        i = 0
+        while i < n:
+            if self._j >= self._block.shape[0]:
+                self._next_block()
+            take = min(n - i, self._block.shape[0] - self._j)
+            out[i : i + take] = self._block[self._j : self._j + take]
+            self._j += take
+            i += take
+        return out
+
     def __call__(self, position_ned, velocity_ned, q_ned_frd, gyro_frd):
-        if self._j >= self.BLOCK:
+        if self._j >= self._block.shape[0]:
             self._next_block()
-        j, k = self._j, self._k
-        hp, hv = self._hist_p, self._hist_v
-        slot = k % hp.shape[0]
-        hp[slot] = position_ned
-        hv[slot] = velocity_ned
-        old = (k - self.delay) % hp.shape[0] if k >= self.delay else 0
-        if k % self.hold == 0:
-            self._pos = hp[old] + self._pos_err[j]
-        vel = hv[old] + self._vel_err[j]
-        q = q_mul(q_ned_frd, self._q_err[j])
-        gyro = gyro_frd + self._gyro[j]
+        err = self._block[self._j]
         self._j += 1
-        self._k += 1
-        return self._pos, vel, q, gyro
+        o = self._out
+        estimate_core(
+            self.state,
+            self.delay,
+            self.hold,
+            np.asarray(position_ned, dtype=float),
+            np.asarray(velocity_ned, dtype=float),
+            np.asarray(q_ned_frd, dtype=float),
+            np.asarray(gyro_frd, dtype=float),
+            err,
+            o,
+        )
+        return o[0:3].copy(), o[3:6].copy(), o[6:10].copy(), o[10:13].copy()

@@ -18,15 +18,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import asdict
 
 import numpy as np
 
-from flightlog import Flight
+from flightlog import FieldSpec, Flight, Stream
 
-from .estimates import EstimatorParams
+from .estimates import ControllerInputs, EstimatorParams
 from .pilots import FlightScript
-from .sensors import SensorSuiteParams
+from .sensors import SensorSuiteParams, simulate_sensors
 from .vehicle import SimConfig
+
+#: rate of the pilot's setpoints (PX4's trajectory_setpoint comes at 50-100 Hz)
+SETPOINT_HZ = 100.0
+#: environment steps of a scripted flight: the compiled loop runs 0.5 s per call
+ENV_STEP_HZ = 2.0
 
 
 def describe_script(script: FlightScript) -> dict:
@@ -64,7 +70,7 @@ def fly(
     ``seed`` fixes everything random (wind, estimate errors, sensor noise): the same arguments give
     bit-identical flights. ``progress`` is called with the simulated time about once a second.
     """
-    from .env import QuadrotorEnv
+    from .env import QuadrotorEnv, setpoint_table
 
     config = config or SimConfig()
     start = np.asarray(script.plan.start, dtype=float)
@@ -75,34 +81,27 @@ def fly(
         sensor_params=sensors,
         stream_sensors=False,
         estimator=estimator,
-        step_hz=config.physics_rate_hz / 10.0,
+        step_hz=ENV_STEP_HZ,
         arm_at=script.arm_at,
         takeoff_at=script.ground_before,
         takeoff_target_z=float(start[2]),
         start_ned=(float(start[0]), float(start[1])),
         start_yaw=yaw0,
+        land_at=script.land_at,
         max_steps=10**9,
     )
     env.reset(seed=int(seed))
-    from .control.px4 import Setpoint
-
+    # the pilot's whole plan as setpoint rows at SETPOINT_HZ, followed by the controller in the loop
+    n_sp = int(math.ceil(script.total_duration * SETPOINT_HZ)) + 1
+    t_sp = np.arange(n_sp) / SETPOINT_HZ
+    env.set_setpoint_table(0.0, 1.0 / SETPOINT_HZ, setpoint_table(script.setpoints(t_sp)))
     step_s = env.physics_per_step * config.dt
     n_steps = int(math.ceil(script.total_duration / step_s - 1e-9))
+    env.sim.reserve(n_steps * env.physics_per_step)
     action = np.zeros(5)
     last_report = -math.inf
     for _ in range(n_steps):
         t = env.sim.time
-        sp = script.setpoints(t)
-        env.set_setpoint(
-            Setpoint(
-                position=sp.position[0].copy(),
-                velocity=sp.velocity[0].copy(),
-                acceleration=sp.acceleration[0].copy(),
-                yaw=float(sp.yaw[0]),
-                yaw_rate=float(sp.yaw_rate[0]),
-            )
-        )
-        action[4] = 1.0 if t >= script.land_at - 1e-9 else 0.0
         env.step(action)
         if progress is not None and t - last_report >= 1.0:
             progress(t)
@@ -114,3 +113,141 @@ def fly(
     if metadata:
         meta.update(metadata)
     return Flight(list(flight.streams.values()), meta)
+
+
+def flight_from_truth(
+    truth: Stream,
+    sim_metadata: dict,
+    sensor_params: SensorSuiteParams,
+    sensor_seed: int,
+    modes: np.ndarray | None,
+    estimator: EstimatorParams,
+    action_mode: str,
+    streams=None,
+) -> Flight:
+    """A flight from its truth: every sensor stream (``streams``, else produced in bulk now from
+    ``sensor_seed``: the bulk and streaming sensor models give the same numbers), the controller's
+    ``fc_mode`` and ``land_detected`` streams from ``modes`` (one per physics step), and metadata."""
+    from .control.px4 import FlightMode
+
+    if streams is None:
+        streams = simulate_sensors(Flight([truth], sim_metadata), sensor_params, seed=sensor_seed)
+    extra = []
+    if modes is not None and modes.size:
+        modes = np.asarray(modes, dtype=np.int32)
+        landed = np.isin(modes, [int(FlightMode.DISARMED), int(FlightMode.IDLE), int(FlightMode.LANDED)])
+        t = truth.t[: modes.size]
+        extra = [
+            Stream("fc_mode", t, {"mode": modes}, {"mode": FieldSpec("label", "", "hold")}),
+            Stream("land_detected", t, {"landed": landed}, {"landed": "bool"}),
+        ]
+    meta = dict(sim_metadata)
+    meta.update(
+        {
+            "sensors": streams.metadata,
+            "estimator": asdict(estimator),
+            "action_mode": action_mode,
+            "fc_modes": {m.name: int(m) for m in FlightMode},
+        }
+    )
+    return Flight([truth, *streams.values(), *extra], meta)
+
+
+def flight_seeds(seed: int) -> tuple[int, int, int]:
+    """The simulator, sensor and estimator seeds the environment draws from a flight's ``seed``
+    (``QuadrotorEnv.reset(seed=...)``), so a batch flies a flight with the seeds :func:`fly` uses."""
+    from gymnasium.utils import seeding
+
+    rng, _ = seeding.np_random(int(seed))
+    s_sim, s_sens, s_est = (int(x) for x in rng.integers(0, 2**31 - 1, size=3))
+    return s_sim, s_sens, s_est
+
+
+def fly_batch(
+    scripts: list[FlightScript],
+    config: SimConfig | None = None,
+    sensors: SensorSuiteParams | None = None,
+    seeds: list[int] | None = None,
+    estimator: EstimatorParams | None = None,
+    progress: Callable[[float], None] | None = None,
+    metadata: list[dict] | None = None,
+    chunk_s: float = 1.0,
+    with_sensors: bool = True,
+) -> list[Flight]:
+    """Fly ``scripts`` together, one vehicle each, in one MuJoCo model (:mod:`sim.batch`).
+
+    Each vehicle gets what :func:`fly` gives its flight: the same schedule, setpoints, controller
+    and the seeds of :func:`flight_seeds`, so the estimate errors and the sensor noise are those of
+    the single flight; the physics agree to rounding (see :mod:`sim.batch`). Returns the flights in
+    order, each with every stream (``with_sensors=False`` leaves the sensors out, for timing).
+    """
+    from . import loop
+    from .batch import BatchSimulator
+    from .control import controller_params_for_vehicle
+    from .control.core import N_STATE, init_state, pack_controller
+    from .env import setpoint_table
+
+    config = config or SimConfig()
+    sensors = sensors or SensorSuiteParams()
+    estimator = estimator or EstimatorParams()
+    n = len(scripts)
+    if n == 0:
+        raise ValueError("fly_batch: no scripts")
+    seeds = list(range(n)) if seeds is None else [int(s) for s in seeds]
+    if len(seeds) != n:
+        raise ValueError(f"fly_batch: {n} scripts but {len(seeds)} seeds")
+    sub = [flight_seeds(s) for s in seeds]
+    dt = config.dt
+    n_total = [int(math.ceil(s.total_duration / dt - 1e-9)) for s in scripts]
+    n_max = max(n_total)
+    batch = BatchSimulator(config, n)
+    starts = np.array([np.asarray(s.plan.start, dtype=float) for s in scripts])
+    positions = np.column_stack([starts[:, 0], starts[:, 1], np.full(n, -config.vehicle.gear_height)])
+    yaws = np.array([float(s.plan.sample(0.0).yaw[0]) for s in scripts])
+    batch.reset([s[0] for s in sub], positions, yaws, capacity_s=n_max * dt + 1.0)
+    params, hover = controller_params_for_vehicle(config.vehicle)
+    cblob = pack_controller(params, config.physics_rate_hz, hover)
+    cstate = np.zeros((n, N_STATE))
+    for i in range(n):
+        init_state(cblob, cstate[i])
+    inputs = [ControllerInputs(estimator, dt, s[2]) for s in sub]
+    est_state = np.stack([c.state for c in inputs])
+    n_sp = int(math.ceil(max(s.total_duration for s in scripts) * SETPOINT_HZ)) + 1
+    t_sp = np.arange(n_sp) / SETPOINT_HZ
+    tables = np.stack([setpoint_table(s.setpoints(t_sp)) for s in scripts])
+    events = np.array([[s.arm_at, s.ground_before, s.land_at, float(s.plan.start[2])] for s in scripts])
+    flags = np.zeros((n, 3))
+    modes = np.zeros((n, n_max), dtype=np.int32)
+    chunk = max(int(round(chunk_s / dt)), 1)
+    k = 0
+    while k < n_max:
+        m = min(chunk, n_max - k)
+        errors = np.stack([c.errors(m) for c in inputs])
+        cfuncs, body = batch.loop_physics(m)
+        r = loop.run_controlled(
+            *cfuncs, k, m, *body, cblob, cstate, est_state, inputs[0].delay, inputs[0].hold, errors,
+            tables, 0.0, 1.0 / SETPOINT_HZ, events, flags, modes[:, k : k + m],
+        )  # fmt: skip
+        if r < 0:
+            raise FloatingPointError(f"fly_batch: non-finite command at step {k - r - 1}")
+        batch._advanced(m, r)  # noqa: SLF001 - the batch's own loop booking
+        k += m
+        if progress is not None:
+            progress(k * dt)
+    flights = []
+    for i, script in enumerate(scripts):
+        truth = batch.truth_stream(i, n_total[i])
+        meta = batch.metadata(i)
+        meta["seed"] = sub[i][0]
+        if with_sensors:
+            f = flight_from_truth(
+                truth, meta, sensors, sub[i][1], modes[i, : n_total[i]], estimator, "position"
+            )
+        else:
+            f = Flight([truth], meta)
+        meta = dict(f.metadata)
+        meta.update({"script": describe_script(script), "seed": int(seeds[i]), "source": "sim"})
+        if metadata:
+            meta.update(metadata[i])
+        flights.append(Flight(list(f.streams.values()), meta))
+    return flights

@@ -30,7 +30,7 @@ One physics step (``dt = 1 / physics_rate_hz``, default 1 ms), state ``x_k``, co
 
    the last term being the gyroscopic moment of the spinning rotors (J the rotor inertia, s_i = +1
    counter-clockwise seen from above). ``R F`` and ``R M`` go to ``xfrc_applied`` (world frame, at
-   the CoM); gravity and the floor contacts are MuJoCo's; ``mj_step`` integrates (implicitfast).
+   the CoM); gravity and the floor contacts are MuJoCo's; ``mj_step`` integrates (semi-implicit Euler).
 7. Record, for time ``t_k``: the state ``x_k``, MuJoCo's ``qacc`` (the acceleration of this step,
    so ``V_{k+1} = V_k + a_k dt`` exactly), the rotor and power quantities, the induced flow at the
    anemometer sites (:func:`sim.effects.induced_flow.induced_flow_at_points`), the barometer
@@ -70,7 +70,6 @@ from flightlog.frames import (
     frd_from_flu,
     ned_from_enu,
     q_enu_flu_from_q_ned_frd,
-    q_ned_frd_from_q_enu_flu,
 )
 
 from . import kernel as kernel_mod
@@ -347,6 +346,20 @@ class _Record:
         buf["on_ground"] = rows[:, self.c_on_ground]
         self.buf = buf
 
+    @classmethod
+    def wrap(cls, rows: np.ndarray, n: int, n_anem: int) -> _Record:
+        """A record over existing rows (e.g. one vehicle's rows of a batch), ``n`` of them filled."""
+        rec = cls.__new__(cls)
+        rec.n_anem = n_anem
+        rec.width_kernel = kernel_mod.n_columns(n_anem)
+        rec.c_qacc = rec.width_kernel
+        rec.c_on_ground = rec.width_kernel + 6
+        rec.qacc_slice = slice(rec.c_qacc, rec.c_qacc + 6)
+        rec.width = rec.width_kernel + 7
+        rec.n = n
+        rec._set(rows)
+        return rec
+
     def reserve(self, extra: int) -> None:
         need = self.n + extra
         if need <= self.capacity:
@@ -498,6 +511,11 @@ class Simulator:
             if m.geom_type[g] != mujoco.mjtGeom.mjGEOM_SPHERE:
                 raise ValidationError("quadrotor model: the colliding feet must be spheres")
             m.geom_pos[g, 2] = -(v.gear_height - m.geom_size[g, 0])
+        radii = {float(m.geom_size[g, 0]) for g in self._feet}
+        if len(radii) != 1:
+            raise ValidationError("quadrotor model: the colliding feet must share one radius")
+        self._feet_flu = np.ascontiguousarray(m.geom_pos[self._feet], dtype=np.float64)
+        self._foot_radius = radii.pop()
 
     # ------------------------------------------------------------------ state
     def reset(
@@ -673,6 +691,93 @@ class Simulator:
         rec.n = k + 1
         self._step_index += 1
 
+    def loop_physics(self, n_steps: int) -> tuple:
+        """The physics arguments of :mod:`sim.loop` for the next ``n_steps`` steps, in its order:
+        ``(fn_step, fn_q2m, m_addr, d_addr)``, then ``(blob, offsets, bits, dt, qpos, qvel, qacc,
+        xfrc, rot, vstate, cmd, wind, ext, wind_on, wind_t, wind_series, origin, feet,
+        foot_radius, rec, row0, c_qacc)``. Reserves the record and the wind for those steps;
+        :meth:`_advanced` books them afterwards. The rotor table solver is required."""
+        from . import loop
+
+        if self._seed is None:
+            raise ValidationError("Simulator: call reset(seed) first")
+        if self._exact_rotor:
+            raise ValidationError(
+                "Simulator: the compiled loop needs the rotor table (vehicle.rotor.solver = 'table')"
+            )
+        rec = self._record
+        rec.reserve(n_steps)
+        if self._wind_on:
+            t_end = (self._step_index + n_steps) * self.dt
+            if t_end > self._wind_t[-1]:
+                self._make_wind(max(2.0 * self._wind_t[-1] + 1.0, t_end + 1.0))
+            wind_t, wind_series = self._wind_t, self._wind_series[None]
+        else:
+            wind_t, wind_series = _NO_WIND_T, _NO_WIND_SERIES
+        d, m = self.data, self.model
+        cfuncs = (
+            loop.mujoco_function("mj_step"),
+            loop.mujoco_function("mju_quat2Mat"),
+            m._address,  # noqa: SLF001 - MuJoCo's documented raw pointers
+            d._address,  # noqa: SLF001
+        )
+        body = (
+            *self._kp,
+            self._bits,
+            self.dt,
+            self._qpos_rows,
+            self._qvel_rows,
+            self._qacc[None, :],
+            self._xfrc_rows,
+            self._rot,
+            self._vstate,
+            self._cmd,
+            self._wind,
+            self._ext,
+            bool(self._wind_on),
+            wind_t,
+            wind_series,
+            _ORIGIN_1,
+            self._feet_flu,
+            self._foot_radius,
+            rec.rows,
+            rec.n,
+            rec.c_qacc,
+        )
+        return cfuncs, body
+
+    def _advanced(self, n_steps: int, n_clamped: int) -> None:
+        """Book ``n_steps`` steps run by :mod:`sim.loop` (record length, time, clamp count)."""
+        self._record.n += n_steps
+        self._step_index += n_steps
+        self.n_rotor_clamped += n_clamped
+        if self._kargs[-1] is not self._record.rows:
+            self._bind_kernel_args()
+
+    def reserve(self, n_steps: int) -> None:
+        """Make room in the record for ``n_steps`` more steps at once (a long flight then never
+        copies its record while it grows)."""
+        self._record.reserve(int(n_steps))
+        if self._seed is not None and self._kargs[-1] is not self._record.rows:
+            self._bind_kernel_args()
+
+    def advance(self, commands: np.ndarray) -> None:
+        """Step ``len(commands)`` physics steps with the ESC commands (n, 4) in one compiled call
+        (:func:`sim.loop.run_commands`); the same numbers as that many :meth:`step` calls."""
+        from . import loop
+
+        cmd = np.ascontiguousarray(commands, dtype=np.float64)
+        if cmd.ndim != 2 or cmd.shape[1] != 4:
+            raise ValidationError(f"Simulator.advance: commands must be (n, 4), got shape {cmd.shape}")
+        n = cmd.shape[0]
+        cfuncs, body = self.loop_physics(n)
+        r = loop.run_commands(*cfuncs, self._step_index, cmd[:, None, :], *body)
+        if r < 0:
+            k = -r - 1
+            self._advanced(k, 0)
+            raise ValidationError(f"Simulator.advance: command {k} is not finite: {cmd[k]!r}")
+        self._advanced(n, r)
+
     def run(self, command_fn: Callable[[float, Simulator], np.ndarray], duration: float) -> Flight:
         """Step for ``duration`` seconds with ``command_fn(t, sim) -> command (4,)``.
 
@@ -702,33 +807,7 @@ class Simulator:
 
         Cheap for a short tail (the environment feeds its sensors with it every step).
         """
-        n = self._record.n
-        r = {k: v[start:n] for k, v in self._record.buf.items()}
-        qpos, qvel, qacc = r["qpos"], r["qvel"], r["qacc"]
-        return {
-            "t": np.arange(start, n) * self.dt,
-            "position": ned_from_enu(qpos[:, 0:3]),
-            "velocity": ned_from_enu(qvel[:, 0:3]),
-            "acceleration": ned_from_enu(qacc[:, 0:3]),
-            "q": q_ned_frd_from_q_enu_flu(qpos[:, 3:7]) if n > start else np.zeros((0, 4)),
-            "angular_velocity": frd_from_flu(qvel[:, 3:6]),
-            "angular_acceleration": frd_from_flu(qacc[:, 3:6]),
-            "wind": ned_from_enu(r["wind"]),
-            "air_velocity": frd_from_flu(r["air"]),
-            "air_density": np.full(n - start, self.vehicle.rho),
-            "induced_flow": frd_from_flu(r["flow"]),
-            "baro_pressure_disturbance": r["baro"].copy(),
-            "motor_command": r["command"].copy(),
-            "rotor_speed": r["rotor_speed"].copy(),
-            "rotor_thrust": r["thrust"].copy(),
-            "rotor_torque": r["torque"].copy(),
-            "rotor_induced_velocity": r["v_ind"].copy(),
-            "battery_voltage": r["voltage"].copy(),
-            "battery_current": r["current"].copy(),
-            "battery_soc": r["soc"].copy(),
-            "height": qpos[:, 2].copy(),
-            "on_ground": r["on_ground"] > 0.5,
-        }
+        return truth_from_record(self._record, start, self.dt, self.vehicle.rho)
 
     def truth_stream(self) -> Stream:
         """The ``truth`` stream (NED / FRD) of every step since the last reset."""
@@ -754,11 +833,61 @@ class Simulator:
 _SQRT_HALF = math.sqrt(0.5)
 
 
+def truth_from_record(record: _Record, start: int, dt: float, rho: float) -> dict[str, np.ndarray]:
+    """The truth fields (NED / FRD) and times ``t`` of a record's steps ``start, start + 1, ...``."""
+    n = record.n
+    r = {k: v[start:n] for k, v in record.buf.items()}
+    qpos, qvel, qacc = r["qpos"], r["qvel"], r["qacc"]
+    return {
+        "t": np.arange(start, n) * dt,
+        "position": ned_from_enu(qpos[:, 0:3]),
+        "velocity": ned_from_enu(qvel[:, 0:3]),
+        "acceleration": ned_from_enu(qacc[:, 0:3]),
+        "q": _q_ned_frd_rows(qpos[:, 3:7]),
+        "angular_velocity": frd_from_flu(qvel[:, 3:6]),
+        "angular_acceleration": frd_from_flu(qacc[:, 3:6]),
+        "wind": ned_from_enu(r["wind"]),
+        "air_velocity": frd_from_flu(r["air"]),
+        "air_density": np.full(n - start, rho),
+        "induced_flow": frd_from_flu(r["flow"]),
+        "baro_pressure_disturbance": r["baro"].copy(),
+        "motor_command": r["command"].copy(),
+        "rotor_speed": r["rotor_speed"].copy(),
+        "rotor_thrust": r["thrust"].copy(),
+        "rotor_torque": r["torque"].copy(),
+        "rotor_induced_velocity": r["v_ind"].copy(),
+        "battery_voltage": r["voltage"].copy(),
+        "battery_current": r["current"].copy(),
+        "battery_soc": r["soc"].copy(),
+        "height": qpos[:, 2].copy(),
+        "on_ground": r["on_ground"] > 0.5,
+    }
+
+
+_NO_WIND_T = np.zeros(1)
+_NO_WIND_SERIES = np.zeros((1, 1, 3))
+_ORIGIN_1 = np.zeros((1, 2))
+
+
 def _q_ned_frd_fast(w: float, x: float, y: float, z: float) -> np.ndarray:
     """q(T_ned_enu) * (w, x, y, z) * q(T_flu_frd) with w >= 0 (see Simulator.q_ned_frd)."""
     qw, qx, qy, qz = -(w + z), -(x + y), y - x, z - w
     k = _SQRT_HALF if qw >= 0.0 else -_SQRT_HALF
     return np.array([qw * k, qx * k, qy * k, qz * k])
+
+
+def _q_ned_frd_rows(q: np.ndarray) -> np.ndarray:
+    """:func:`_q_ned_frd_fast` of every row of ``q`` (n, 4) (MuJoCo keeps them unit): the same
+    attitudes as :func:`flightlog.frames.q_ned_frd_from_q_enu_flu`, to rounding, without building
+    scipy rotations (which cost more than the rest of the truth conversion)."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    out = np.empty((q.shape[0], 4))
+    out[:, 0] = -(w + z)
+    out[:, 1] = -(x + y)
+    out[:, 2] = y - x
+    out[:, 3] = z - w
+    out *= np.where(out[:, 0] >= 0.0, _SQRT_HALF, -_SQRT_HALF)[:, None]
+    return out
 
 
 def _software_version() -> str:

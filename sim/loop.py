@@ -1,0 +1,347 @@
+r"""The compiled flight loop: physics, estimates and the PX4-style controller for ``N`` vehicles.
+
+:class:`sim.simulator.Simulator` steps one physics step per Python call: the dynamics kernel
+(:func:`sim.kernel.step_dynamics`), then ``mujoco.mj_step``. A whole flight that way costs a
+Python round trip per step for the simulator and another for the controller. This module runs
+many steps in one compiled call instead (numba, nopython): for each physics step and each vehicle
+
+1. the truth in PX4's frames (NED / FRD) from MuJoCo's state;
+2. the controller's estimates from it (:func:`sim.estimates.estimate_core`, with the error
+   processes drawn in Python beforehand, :meth:`sim.estimates.ControllerInputs.errors`);
+3. the scripted requests (arm, take off, land) at their times and the setpoint of the step from a
+   setpoint table (PX4 ``trajectory_setpoint`` rows, held between their times);
+4. the controller (:func:`sim.control.core.controller_step`) giving the ESC commands;
+
+then, for all vehicles at once, the body matrices (``mju_quat2Mat``), the wind, the dynamics kernel
+(which writes the recorded rows and ``xfrc_applied``) and one ``mj_step`` of the model holding
+every vehicle, and the recorded ``qacc`` and contact flag. MuJoCo's C functions are called
+directly from the compiled code through their addresses in ``libmujoco`` (:func:`mujoco_function`),
+so a run of steps never returns to Python.
+
+The physics of a step are those of :meth:`Simulator.step`, the same operations in the same order:
+:func:`run_commands` (given commands) reproduces a sequence of ``Simulator.step`` calls bit for bit
+(``tests/test_loop.py``). The contact flag is computed geometrically -- a foot sphere touching or
+below the floor plane before the step, which is when MuJoCo's collision detection of that step
+finds the contact (``ncon > 0`` after ``mj_step``) -- because ``ncon`` is not an array field.
+
+Layout of the arrays (leading axis: vehicle ``i``): ``qpos`` (N, 7), ``qvel`` (N, 6), ``qacc`` (N, 6)
+are views of ``MjData``'s arrays; ``xfrc`` (N, 6) the vehicles' rows of ``xfrc_applied``; the record
+``rec`` holds row ``row0 + k N + i`` for step ``k`` of vehicle ``i`` (the kernel's columns, then
+``qacc`` and the contact flag at ``c_qacc`` and ``c_qacc + 6``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import glob
+import math
+import os
+
+import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
+
+from flightlog.errors import ValidationError
+
+from . import kernel as kernel_mod
+from .control.core import REQ_ARM, REQ_LAND, REQ_TAKEOFF, controller_step, request
+from .effects.wind import wind_at_core
+from .estimates import estimate_core
+
+__all__ = [
+    "MODE_FLIGHT",
+    "MODE_TAKEOFF",
+    "mujoco_function",
+    "run_commands",
+    "run_controlled",
+]
+
+#: FlightMode values the loop needs (sim.control.px4.FlightMode)
+MODE_TAKEOFF = 2
+MODE_FLIGHT = 3
+
+_SQRT_HALF = math.sqrt(0.5)
+
+
+# ------------------------------------------------------------------ MuJoCo's C functions
+@functools.lru_cache(maxsize=1)
+def _libmujoco() -> ctypes.CDLL:
+    import mujoco
+
+    folder = os.path.dirname(mujoco.__file__)
+    names = sorted(glob.glob(os.path.join(folder, "libmujoco.so*"))) + sorted(
+        glob.glob(os.path.join(folder, "libmujoco*.dylib"))
+    )
+    if not names:
+        raise ValidationError(f"sim.loop: no libmujoco shared library next to {mujoco.__file__}")
+    return ctypes.CDLL(names[-1])
+
+
+@functools.lru_cache(maxsize=8)
+def mujoco_function(name: str) -> int:
+    """Address of the MuJoCo C function ``name`` (two pointer arguments, no result:
+    ``mj_step(m, d)``, ``mju_quat2Mat(res, quat)``) in the ``libmujoco`` the bindings use."""
+    try:
+        fn = getattr(_libmujoco(), name)
+    except AttributeError as exc:
+        raise ValidationError(f"sim.loop: libmujoco has no function {name!r}") from exc
+    return int(ctypes.cast(fn, ctypes.c_void_p).value)
+
+
+@intrinsic
+def _call_pp(typingctx, fn, a, b):
+    """Call the C function at address ``fn`` as ``void fn(void *a, void *b)`` (addresses as ints)."""
+    sig = types.void(types.intp, types.intp, types.intp)
+
+    def codegen(context, builder, signature, args):
+        f, pa, pb = args
+        i8p = ir.IntType(8).as_pointer()
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i8p])
+        fp = builder.inttoptr(f, fnty.as_pointer())
+        builder.call(fp, [builder.inttoptr(pa, i8p), builder.inttoptr(pb, i8p)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+# ------------------------------------------------------------------ one physics step, N vehicles
+@njit(cache=True, nogil=True)
+def _physics_step(
+    fn_step,
+    fn_q2m,
+    m_addr,
+    d_addr,
+    t,
+    blob,
+    offsets,
+    bits,
+    dt,
+    qpos,
+    qvel,
+    qacc,
+    xfrc,
+    rot,
+    vstate,
+    cmd,
+    wind,
+    ext,
+    wind_on,
+    wind_t,
+    wind_series,
+    origin,
+    feet,
+    foot_radius,
+    rec,
+    row0,
+    c_qacc,
+    qrel,
+):  # pragma: no cover - compiled
+    """Simulator.step for every vehicle of the model at once; returns the clamped-rotor count or -1."""
+    n = qpos.shape[0]
+    for i in range(n):
+        _call_pp(fn_q2m, rot[i].ctypes.data, qpos[i, 3:7].ctypes.data)
+        if wind_on:
+            wind_at_core(t, wind_t, wind_series[i], wind[i])
+    # the kernel sees each vehicle's position relative to its origin (a batch spreads them apart)
+    for i in range(n):
+        qrel[i, 0] = qpos[i, 0] - origin[i, 0]
+        qrel[i, 1] = qpos[i, 1] - origin[i, 1]
+        for c in range(2, 7):
+            qrel[i, c] = qpos[i, c]
+    n_clamped = kernel_mod.step_dynamics(
+        blob, offsets, bits, dt, qrel, rot, qvel, vstate, cmd, wind, ext, rec, row0, xfrc
+    )
+    if n_clamped < 0:
+        return -1
+    # contact before the step: a foot sphere touching the floor plane (z = 0)
+    for i in range(n):
+        on = 0.0
+        for f in range(feet.shape[0]):
+            z = qpos[i, 2] + (
+                rot[i, 2, 0] * feet[f, 0] + rot[i, 2, 1] * feet[f, 1] + rot[i, 2, 2] * feet[f, 2]
+            )
+            if z - foot_radius <= 0.0:
+                on = 1.0
+        rec[row0 + i, c_qacc + 6] = on
+    _call_pp(fn_step, m_addr, d_addr)
+    for i in range(n):
+        for c in range(6):
+            rec[row0 + i, c_qacc + c] = qacc[i, c]
+    return n_clamped
+
+
+@njit(cache=True, nogil=True)
+def run_commands(
+    fn_step,
+    fn_q2m,
+    m_addr,
+    d_addr,
+    k0,
+    commands,
+    blob,
+    offsets,
+    bits,
+    dt,
+    qpos,
+    qvel,
+    qacc,
+    xfrc,
+    rot,
+    vstate,
+    cmd,
+    wind,
+    ext,
+    wind_on,
+    wind_t,
+    wind_series,
+    origin,
+    feet,
+    foot_radius,
+    rec,
+    row0,
+    c_qacc,
+):  # pragma: no cover - compiled
+    """Step ``commands.shape[0]`` physics steps with given ESC commands (n_steps, N, 4).
+
+    Step ``k`` is at time ``(k0 + k) dt`` and records rows ``row0 + k N + i``. Returns the number
+    of clamped rotor samples, or ``-(k + 1)`` when step ``k`` had a non-finite command (nothing of
+    that step is applied).
+    """
+    n = qpos.shape[0]
+    qrel = np.empty((n, 7))
+    total = 0
+    for k in range(commands.shape[0]):
+        for i in range(n):
+            for m in range(4):
+                cmd[i, m] = commands[k, i, m]
+        r = _physics_step(
+            fn_step, fn_q2m, m_addr, d_addr, (k0 + k) * dt, blob, offsets, bits, dt,
+            qpos, qvel, qacc, xfrc, rot, vstate, cmd, wind, ext, wind_on, wind_t, wind_series,
+            origin, feet, foot_radius, rec, row0 + k * n, c_qacc, qrel,
+        )  # fmt: skip
+        if r < 0:
+            return -(k + 1)
+        total += r
+    return total
+
+
+@njit(cache=True, nogil=True)
+def _truth_frd(qpos, qvel, i, origin, out):  # pragma: no cover - compiled
+    """Position, velocity (NED), q (FRD -> NED, w >= 0) and body rates (FRD) of vehicle ``i``
+    into ``out`` (13,): the frame changes of ``Simulator.position_ned`` ... in closed form."""
+    out[0] = qpos[i, 1] - origin[i, 1]
+    out[1] = qpos[i, 0] - origin[i, 0]
+    out[2] = -qpos[i, 2]
+    out[3] = qvel[i, 1]
+    out[4] = qvel[i, 0]
+    out[5] = -qvel[i, 2]
+    w, x, y, z = qpos[i, 3], qpos[i, 4], qpos[i, 5], qpos[i, 6]
+    qw, qx, qy, qz = -(w + z), -(x + y), y - x, z - w
+    s = _SQRT_HALF if qw >= 0.0 else -_SQRT_HALF
+    out[6] = qw * s
+    out[7] = qx * s
+    out[8] = qy * s
+    out[9] = qz * s
+    out[10] = qvel[i, 3]
+    out[11] = -qvel[i, 4]
+    out[12] = -qvel[i, 5]
+
+
+@njit(cache=True, nogil=True)
+def run_controlled(
+    fn_step,
+    fn_q2m,
+    m_addr,
+    d_addr,
+    k0,
+    n_steps,
+    blob,
+    offsets,
+    bits,
+    dt,
+    qpos,
+    qvel,
+    qacc,
+    xfrc,
+    rot,
+    vstate,
+    cmd,
+    wind,
+    ext,
+    wind_on,
+    wind_t,
+    wind_series,
+    origin,
+    feet,
+    foot_radius,
+    rec,
+    row0,
+    c_qacc,
+    ctl_blob,
+    ctl_state,
+    est_state,
+    est_delay,
+    est_hold,
+    errors,
+    sp_table,
+    sp_t0,
+    sp_dt,
+    events,
+    flags,
+    modes,
+):  # pragma: no cover - compiled
+    """``n_steps`` physics steps flown by the controller of each vehicle (module docstring).
+
+    Per vehicle ``i``: ``ctl_state[i]`` its controller state (:mod:`sim.control.core`),
+    ``est_state[i]`` its estimator state and ``errors[i, k]`` the estimate errors of step ``k``
+    (:mod:`sim.estimates`); ``sp_table[i, j]`` the setpoint from time ``sp_t0 + j sp_dt`` (the
+    last row is held); ``events[i]`` the times ``[arm, takeoff, land]`` and the takeoff height
+    ``target_z`` (NED, NaN for the controller's default); ``flags[i]`` ``[armed, took off, last
+    mode]`` (kept between calls). ``modes[i, k]`` receives the mode of each step. Returns the
+    clamped-rotor count, or ``-(k + 1)`` when step ``k`` produced a non-finite command.
+    """
+    n = qpos.shape[0]
+    truth = np.empty(13)
+    est = np.empty(13)
+    c4 = np.empty(4)
+    qrel = np.empty((n, 7))
+    n_sp = sp_table.shape[1]
+    total = 0
+    for k in range(n_steps):
+        t = (k0 + k) * dt
+        j = int(math.floor((t - sp_t0) / sp_dt + 1e-9))
+        j = min(max(j, 0), n_sp - 1)
+        for i in range(n):
+            _truth_frd(qpos, qvel, i, origin, truth)
+            estimate_core(
+                est_state[i], est_delay, est_hold, truth[0:3], truth[3:6], truth[6:10], truth[10:13],
+                errors[i, k], est,
+            )  # fmt: skip
+            ev = events[i]
+            if flags[i, 0] == 0.0 and t >= ev[0] - 1e-9:
+                request(ctl_blob, ctl_state[i], REQ_ARM, math.nan)
+                flags[i, 0] = 1.0
+            if flags[i, 0] != 0.0 and flags[i, 1] == 0.0 and t >= ev[1] - 1e-9:
+                request(ctl_blob, ctl_state[i], REQ_TAKEOFF, ev[3])
+                flags[i, 1] = 1.0
+            last = int(flags[i, 2])
+            if t >= ev[2] - 1e-9 and (last == MODE_FLIGHT or last == MODE_TAKEOFF):
+                request(ctl_blob, ctl_state[i], REQ_LAND, math.nan)
+            mode = controller_step(
+                ctl_blob, ctl_state[i], est[0:3], est[3:6], est[6:10], est[10:13], sp_table[i, j], c4
+            )
+            flags[i, 2] = mode
+            modes[i, k] = mode
+            for m in range(4):
+                cmd[i, m] = c4[m]
+        r = _physics_step(
+            fn_step, fn_q2m, m_addr, d_addr, t, blob, offsets, bits, dt,
+            qpos, qvel, qacc, xfrc, rot, vstate, cmd, wind, ext, wind_on, wind_t, wind_series,
+            origin, feet, foot_radius, rec, row0 + k * n, c_qacc, qrel,
+        )  # fmt: skip
+        if r < 0:
+            return -(k + 1)
+        total += r
+    return total

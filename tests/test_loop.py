@@ -1,0 +1,199 @@
+"""The compiled flight loop (sim.loop) and the batch of vehicles in one model (sim.batch).
+
+The loop must be the simulator's physics, not an approximation of it: with given commands it
+reproduces ``Simulator.step`` bit for bit; flown by the controller it reproduces the environment's
+per-step Python path bit for bit; a batch of vehicles follows the single-vehicle physics to
+rounding, and its vehicles never touch each other.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+
+from flightlog.errors import ValidationError
+from sim import loop
+from sim.batch import BatchSimulator, batch_model_xml
+from sim.simulator import Simulator
+from sim.trim import hover_trim
+from sim.vehicle import SimConfig
+
+
+def _commands(config: SimConfig, n: int, seed: int = 1) -> np.ndarray:
+    """Noisy commands around the trim, ramping up: on the floor, lift-off, a climb (~2 m)."""
+    rng = np.random.default_rng(seed)
+    trim = hover_trim(config)
+    ramp = np.linspace(-0.3, 0.15, n)[:, None]
+    return np.clip(trim + 0.05 * rng.standard_normal((n, 4)) + ramp, 0.0, 1.0)
+
+
+def _wind_config() -> SimConfig:
+    cfg = SimConfig.from_effects_spec("+wind")
+    v = cfg.vehicle
+    wind = dataclasses.replace(v.wind, mode="dryden", mean=(1.0, 0.5, 0.0))
+    return dataclasses.replace(cfg, vehicle=dataclasses.replace(v, wind=wind))
+
+
+@pytest.mark.parametrize("config", [SimConfig(), _wind_config()], ids=["still-air", "dryden-wind"])
+def test_advance_is_step_bit_for_bit(config):
+    """advance(commands) in two compiled calls == one Simulator.step per command, every truth field,
+    including the contact flag across lift-off (geometric in the loop, MuJoCo's ncon in step)."""
+    cmds = _commands(config, 2500)
+    a = Simulator(config)
+    a.reset(seed=3)
+    for c in cmds:
+        a.step(c)
+    b = Simulator(config)
+    b.reset(seed=3)
+    b.advance(cmds[:700])
+    b.advance(cmds[700:])
+    ta, tb = a.truth_arrays(), b.truth_arrays()
+    assert 0 < ta["on_ground"].sum() < len(cmds), "the run must cover floor and flight"
+    assert ta["height"].max() > 0.5
+    if config.vehicle.wind.mode != "off":
+        assert np.abs(ta["wind"]).max() > 0.5
+    for k in ta:
+        np.testing.assert_array_equal(ta[k], tb[k], err_msg=k)
+    assert a.n_rotor_clamped == b.n_rotor_clamped
+    assert a.time == b.time and a.n_recorded == b.n_recorded
+
+
+def test_advance_refuses_a_non_finite_command_and_keeps_the_steps_before():
+    sim = Simulator(SimConfig())
+    sim.reset(seed=0)
+    cmds = np.full((10, 4), 0.2)
+    cmds[6, 2] = np.nan
+    with pytest.raises(ValidationError, match="command 6 is not finite"):
+        sim.advance(cmds)
+    assert sim.n_recorded == 6
+    assert np.isfinite(sim.truth_arrays()["position"]).all()
+    with pytest.raises(ValidationError, match=r"\(n, 4\)"):
+        sim.advance(np.zeros((3, 5)))
+
+
+def test_mujoco_functions_are_found():
+    assert loop.mujoco_function("mj_step") != 0
+    assert loop.mujoco_function("mju_quat2Mat") != loop.mujoco_function("mj_step")
+    with pytest.raises(ValidationError, match="no function"):
+        loop.mujoco_function("mj_no_such_function")
+
+
+def _run_batch(batch: BatchSimulator, commands: np.ndarray) -> None:
+    cfuncs, body = batch.loop_physics(commands.shape[0])
+    r = loop.run_commands(*cfuncs, batch._step_index, np.ascontiguousarray(commands), *body)
+    assert r >= 0
+    batch._advanced(commands.shape[0], r)
+
+
+def test_batch_vehicles_follow_the_single_vehicle_physics():
+    """Each vehicle of a batch, with its own commands, matches a single simulator to rounding."""
+    cfg = SimConfig()
+    n_steps, n = 2000, 3
+    cmds = np.stack([_commands(cfg, n_steps, seed=s) for s in range(n)], axis=1)  # (steps, n, 4)
+    batch = BatchSimulator(cfg, n)
+    batch.reset(seeds=[5, 6, 7], positions_ned=[[0, 0, -0.08], [1.0, -2.0, -0.08], [0, 0, -0.08]])
+    _run_batch(batch, cmds)
+    for i in range(n):
+        single = Simulator(cfg)
+        pos0 = [[0, 0, -0.08], [1.0, -2.0, -0.08], [0, 0, -0.08]][i]
+        single.reset(seed=[5, 6, 7][i], position_ned=pos0)
+        single.advance(cmds[:, i, :])
+        ts, tb = single.truth_arrays(), batch.truth_arrays(i)
+        assert ts["height"].max() > 0.3
+        np.testing.assert_allclose(tb["position"], ts["position"], atol=1e-9)
+        np.testing.assert_allclose(tb["q"], ts["q"], atol=1e-9)
+        np.testing.assert_allclose(tb["rotor_speed"], ts["rotor_speed"], rtol=1e-9)
+        np.testing.assert_array_equal(tb["on_ground"], ts["on_ground"])
+    # different commands gave different flights: the rows are not shared
+    assert np.abs(batch.truth_arrays(0)["position"] - batch.truth_arrays(1)["position"]).max() > 1e-3
+
+
+def test_batch_feet_collide_with_the_floor_only():
+    """Two vehicles stacked at the same place (spacing 0): only the 8 foot-floor contacts exist."""
+    m = mujoco.MjModel.from_xml_string(batch_model_xml(2, spacing=0.0))
+    d = mujoco.MjData(m)
+    d.qpos[2::7] -= 1e-4  # both resting on their feet, 0.1 mm into the floor
+    mujoco.mj_forward(m, d)
+    assert d.ncon == 8
+    floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    for c in d.contact[: d.ncon]:
+        assert floor in (c.geom1, c.geom2)
+    # only physics: no visual geoms, one free joint and four feet per vehicle
+    assert m.nbody == 3 and m.njnt == 2 and m.ngeom == 1 + 8
+
+
+def test_batch_rejects_bad_input():
+    with pytest.raises(ValidationError, match="at least one vehicle"):
+        batch_model_xml(0)
+    batch = BatchSimulator(SimConfig(), 2)
+    with pytest.raises(ValidationError, match="reset"):
+        batch.loop_physics(1)
+    with pytest.raises(ValidationError, match="needs 2 seeds"):
+        batch.reset(seeds=[1, 2, 3])
+    batch.reset(seeds=[1, 2])
+    with pytest.raises(ValidationError, match="out of range"):
+        batch.truth_arrays(2)
+
+
+def _env_flight(compiled: bool, action_mode: str = "position", steps: int = 220):
+    from sim.env import QuadrotorEnv
+
+    env = QuadrotorEnv(action_mode=action_mode, step_hz=20.0, stream_sensors=False, land_at=7.0)
+    env._compiled = compiled  # the per-step Python path is the reference
+    env.reset(seed=11)
+    rng = np.random.default_rng(2)
+    for k in range(steps):
+        if action_mode == "position":
+            a = np.array([0.3 * np.sin(0.1 * k), 0.2, -1.0, 0.1, 0.0])
+        else:
+            a = np.clip(0.5 + 0.02 * rng.standard_normal(4), 0, 1)
+        env.step(a)
+    return env
+
+
+@pytest.mark.parametrize("action_mode", ["position", "motors"])
+def test_compiled_env_equals_the_per_step_python_path(action_mode):
+    """The environment flown by the compiled loop == the per-step Python path (PX4Controller.step,
+    ControllerInputs, Simulator.step) bit for bit: arming, takeoff, the setpoints, landing at
+    land_at; the truth, the controller modes and the final controller state."""
+    a = _env_flight(False, action_mode)
+    b = _env_flight(True, action_mode)
+    ta, tb = a.sim.truth_arrays(), b.sim.truth_arrays()
+    for k in ta:
+        np.testing.assert_array_equal(ta[k], tb[k], err_msg=k)
+    if action_mode == "position":
+        ma, mb = np.concatenate(a._modes), np.concatenate(b._modes)
+        np.testing.assert_array_equal(ma, mb)
+        assert {1, 2, 3, 4} <= set(ma.tolist()), "idle, takeoff, flight and landing must all occur"
+        np.testing.assert_array_equal(a.controller.state, b.controller.state)
+        np.testing.assert_array_equal(a.inputs.state, b.inputs.state)
+        assert ta["height"].max() > 0.5
+
+
+def test_fly_batch_matches_fly():
+    """Three flights flown together in one model agree with the same flights flown alone (the
+    seeds, schedule and setpoints are the same; only rounding separates the physics)."""
+    from sim.flight import fly, fly_batch
+    from sim.pilots import FlightScript, Hover, ManualPilot
+
+    scripts = [
+        FlightScript(ManualPilot(4, duration=4.0)),
+        FlightScript(Hover(start=(1.0, -0.5, -1.2), duration=3.0)),
+        FlightScript(ManualPilot(5, duration=5.0)),
+    ]
+    seeds = [40, 41, 42]
+    together = fly_batch(scripts, seeds=seeds)
+    for script, seed, fb in zip(scripts, seeds, together, strict=True):
+        fa = fly(script, seed=seed)
+        ta, tb = fa["truth"], fb["truth"]
+        n = min(len(ta), len(tb))
+        assert abs(len(ta) - len(tb)) < 500  # fly runs whole environment steps
+        assert ta["height"].max() > 0.8
+        np.testing.assert_allclose(tb["position"][:n], ta["position"][:n], atol=1e-6)
+        np.testing.assert_array_equal(fb["fc_mode"]["mode"][:n], fa["fc_mode"]["mode"][:n])
+        assert set(fb.streams) == set(fa.streams)
+        assert fb.metadata["seed"] == seed and fb.metadata["batch"]["size"] == 3
+        np.testing.assert_allclose(fb["imu"]["accel"][:100], fa["imu"]["accel"][:100], atol=1e-6)
