@@ -319,11 +319,20 @@ class Dataset:
             "sha256": "",
             "n_streams": len(flight.streams),
         }
+        # Written and hashed under a private name first, outside the lock, so that parallel
+        # writers only queue for the rename and the manifest update; renaming and recording under
+        # the lock keeps a concurrent writer of the same id from recording a hash of the other's
+        # file (the last one in the lock wins both). A killed writer leaves only a temporary
+        # (``.*.tmp-*``), which the generator removes.
+        staged = self.root / f".{file}.tmp-staged-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        try:
+            save_flight(flight, staged)
+            entry["sha256"] = sha256_file(staged)
+        except BaseException:
+            staged.unlink(missing_ok=True)
+            raise
         with _ManifestLock(self.root):
-            # Saving and hashing inside the lock keeps a concurrent writer of the same id from
-            # recording a hash of the other's file.
-            save_flight(flight, path)
-            entry["sha256"] = sha256_file(path)
+            os.replace(staged, path)
             manifest = _read_manifest(self.root)
             flights = [e for e in manifest["flights"] if e["id"] != flight_id]
             flights.append(entry)
