@@ -25,7 +25,11 @@
 <mujoco model="aio_quadrotor">
   <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
   <option timestep="0.001" gravity="0 0 -9.81" density="0" viscosity="0" integrator="Euler"
-          cone="pyramidal"/>
+          cone="pyramidal">
+    <!-- one body, spheres and a plane: island discovery and the mesh midphase are pure overhead
+         here (the same numbers without them, 0.5 us less per step on the feet) -->
+    <flag island="disable" midphase="disable"/>
+  </option>
 
   <visual>
     <global offwidth="1280" offheight="720"/>

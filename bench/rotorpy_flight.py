@@ -35,4 +35,6 @@ env.vehicle.initial_state = x0
 t0 = time.perf_counter()
 result = env.run(t_final=duration, use_mocap=False, terminate=False, plot=False)
 wall = time.perf_counter() - t0
-print(json.dumps({"duration_s": duration, "rate_hz": rate, "wall_s": wall, "samples": int(len(result["time"]))}))
+print(
+    json.dumps({"duration_s": duration, "rate_hz": rate, "wall_s": wall, "samples": int(len(result["time"]))})
+)

@@ -67,6 +67,12 @@ def batch_model_xml(n: int, spacing: float = 10.0, source: str | None = None) ->
     feet = [g for g in body.findall("geom") if g.get("class") == "foot"]
     if inertial is None or not feet:
         raise ValidationError("batch: the vehicle body needs an <inertial> and 'foot' geoms")
+    # each vehicle is its own constraint island: MuJoCo then solves the contacts of each vehicle
+    # on its own, as for a single vehicle (the single model switches island discovery off)
+    option = root.find("option")
+    flag = option.find("flag") if option is not None else None
+    if flag is not None:
+        flag.set("island", "enable")
     for d in root.iter("default"):
         if d.get("class") == "foot":
             for g in d.findall("geom"):

@@ -318,24 +318,9 @@ def _part(blob, offsets, i):  # pragma: no cover - compiled
 
 # ------------------------------------------------------------------ the kernel
 @njit(cache=True, nogil=True)
-def step_dynamics(
-    blob, offsets, flags, dt, qpos, rot_wb, qvel, vstate, command, wind, external, out, row0, xfrc
-):  # pragma: no cover - compiled
-    """Dynamics of one step for ``N`` vehicles (leading axis ``N``), MuJoCo frames.
-
-    ``blob, offsets`` from :func:`kernel_params`, then: ``flags`` the bits of this module, ``dt``
-    the step (s), ``qpos`` (N, >= 3) with the CoM position (world, z up) first (the first
-    ``min(7, width)`` columns are copied to the output), ``rot_wb`` (N, 3, 3) body FLU -> world,
-    ``qvel`` (N, 6) world velocity then body rates (FLU), ``vstate`` (N, 7) rotor speeds (rad/s),
-    soc, v_rc (V), bus voltage (V, an input without :data:`SOLVE_VOLTAGE`), ``command`` (N, 4) ESC
-    commands (clipped to 0..1 here), ``wind`` (N, 3) world wind, ``external`` (N, 6) extra force
-    and moment in body FRD, ``out`` (>= row0 + N, >= n_columns) the output rows, vehicle ``i``
-    writing row ``row0 + i`` (a recording buffer), ``xfrc`` (N, 6) the world
-    force and moment to apply (MuJoCo's ``xfrc_applied`` row).
-
-    Returns the number of rotor samples clamped to the table's grid, or -1 (and writes nothing)
-    when a command is not finite.
-    """
+def unpack(blob, offsets):  # pragma: no cover - compiled
+    """The parts of a :func:`kernel_params` blob as a tuple of views, in the order of
+    :data:`PARTS` (the positions and the flow geometry reshaped), for :func:`step_parts`."""
     n_anem = offsets[offsets.shape[0] - 1]
     scalars = _part(blob, offsets, P_SCALARS)
     motor = _part(blob, offsets, P_MOTOR)
@@ -355,6 +340,61 @@ def step_dynamics(
     limits = _part(blob, offsets, P_LIMITS)
     h_static = _part(blob, offsets, P_H_STATIC)
     table_scalars = _part(blob, offsets, P_TABLE_SCALARS)
+    return (
+        scalars,
+        motor,
+        battery,
+        battery_soc,
+        battery_volt,
+        ground,
+        drag,
+        flow,
+        anem_pos,
+        rotor_pos,
+        flow_geo,
+        s_nodes,
+        mu_nodes,
+        boundary,
+        coeffs,
+        limits,
+        h_static,
+        table_scalars,
+    )
+
+
+@njit(cache=True, nogil=True)
+def work_size(n_anem):  # pragma: no cover - compiled
+    """Length of the scratch array :func:`step_parts` needs for ``n_anem`` anemometers."""
+    return 69 + 3 * n_anem + 4 * (n_anem + 10)
+
+
+@njit(cache=True, nogil=True)
+def step_parts(
+    parts, flags, dt, qpos, rot_wb, qvel, vstate, command, wind, external, out, row0, xfrc, work
+):  # pragma: no cover - compiled
+    """:func:`step_dynamics` on unpacked parameters (:func:`unpack`) with a caller's scratch array
+    ``work`` (:func:`work_size`): a loop over many steps unpacks and allocates once."""
+    (
+        scalars,
+        motor,
+        battery,
+        battery_soc,
+        battery_volt,
+        ground,
+        drag,
+        flow,
+        anem_pos,
+        rotor_pos,
+        flow_geo,
+        s_nodes,
+        mu_nodes,
+        boundary,
+        coeffs,
+        limits,
+        h_static,
+        table_scalars,
+    ) = parts
+    n_anem = anem_pos.shape[0]
     radius = table_scalars[0]
     thrust_static = table_scalars[1]
     torque_static = table_scalars[2]
@@ -381,7 +421,6 @@ def step_dynamics(
     n_q = min(qpos.shape[1], 7)
     # scratch (per call, one allocation)
     n_flow_scratch = 4 * (n_anem + 10)
-    work = np.empty(69 + 3 * n_anem + n_flow_scratch)
     r_out = work[0:24].reshape((6, 4))
     r_omega = work[24:28]
     r_vax = work[28:32]
@@ -616,3 +655,30 @@ def step_dynamics(
             vstate[i, 5] = v_rc_n
             vstate[i, 6] = volt
     return n_clamped
+
+
+# ------------------------------------------------------------------ the kernel
+@njit(cache=True, nogil=True)
+def step_dynamics(
+    blob, offsets, flags, dt, qpos, rot_wb, qvel, vstate, command, wind, external, out, row0, xfrc
+):  # pragma: no cover - compiled
+    """Dynamics of one step for ``N`` vehicles (leading axis ``N``), MuJoCo frames.
+
+    ``blob, offsets`` from :func:`kernel_params`, then: ``flags`` the bits of this module, ``dt``
+    the step (s), ``qpos`` (N, >= 3) with the CoM position (world, z up) first (the first
+    ``min(7, width)`` columns are copied to the output), ``rot_wb`` (N, 3, 3) body FLU -> world,
+    ``qvel`` (N, 6) world velocity then body rates (FLU), ``vstate`` (N, 7) rotor speeds (rad/s),
+    soc, v_rc (V), bus voltage (V, an input without :data:`SOLVE_VOLTAGE`), ``command`` (N, 4) ESC
+    commands (clipped to 0..1 here), ``wind`` (N, 3) world wind, ``external`` (N, 6) extra force
+    and moment in body FRD, ``out`` (>= row0 + N, >= n_columns) the output rows, vehicle ``i``
+    writing row ``row0 + i`` (a recording buffer), ``xfrc`` (N, 6) the world
+    force and moment to apply (MuJoCo's ``xfrc_applied`` row).
+
+    Returns the number of rotor samples clamped to the table's grid, or -1 (and writes nothing)
+    when a command is not finite.
+    """
+    parts = unpack(blob, offsets)
+    work = np.empty(work_size(offsets[offsets.shape[0] - 1]))
+    return step_parts(
+        parts, flags, dt, qpos, rot_wb, qvel, vstate, command, wind, external, out, row0, xfrc, work
+    )

@@ -114,8 +114,8 @@ def _physics_step(
     m_addr,
     d_addr,
     t,
-    blob,
-    offsets,
+    parts,
+    work,
     bits,
     dt,
     qpos,
@@ -150,8 +150,8 @@ def _physics_step(
         qrel[i, 1] = qpos[i, 1] - origin[i, 1]
         for c in range(2, 7):
             qrel[i, c] = qpos[i, c]
-    n_clamped = kernel_mod.step_dynamics(
-        blob, offsets, bits, dt, qrel, rot, qvel, vstate, cmd, wind, ext, rec, row0, xfrc
+    n_clamped = kernel_mod.step_parts(
+        parts, bits, dt, qrel, rot, qvel, vstate, cmd, wind, ext, rec, row0, xfrc, work
     )
     if n_clamped < 0:
         return -1
@@ -211,13 +211,15 @@ def run_commands(
     """
     n = qpos.shape[0]
     qrel = np.empty((n, 7))
+    parts = kernel_mod.unpack(blob, offsets)
+    work = np.empty(kernel_mod.work_size(offsets[offsets.shape[0] - 1]))
     total = 0
     for k in range(commands.shape[0]):
         for i in range(n):
             for m in range(4):
                 cmd[i, m] = commands[k, i, m]
         r = _physics_step(
-            fn_step, fn_q2m, m_addr, d_addr, (k0 + k) * dt, blob, offsets, bits, dt,
+            fn_step, fn_q2m, m_addr, d_addr, (k0 + k) * dt, parts, work, bits, dt,
             qpos, qvel, qacc, xfrc, rot, vstate, cmd, wind, ext, wind_on, wind_t, wind_series,
             origin, feet, foot_radius, rec, row0 + k * n, c_qacc, qrel,
         )  # fmt: skip
@@ -307,6 +309,8 @@ def run_controlled(
     est = np.empty(13)
     c4 = np.empty(4)
     qrel = np.empty((n, 7))
+    parts = kernel_mod.unpack(blob, offsets)
+    work = np.empty(kernel_mod.work_size(offsets[offsets.shape[0] - 1]))
     n_sp = sp_table.shape[1]
     total = 0
     for k in range(n_steps):
@@ -337,7 +341,7 @@ def run_controlled(
             for m in range(4):
                 cmd[i, m] = c4[m]
         r = _physics_step(
-            fn_step, fn_q2m, m_addr, d_addr, t, blob, offsets, bits, dt,
+            fn_step, fn_q2m, m_addr, d_addr, t, parts, work, bits, dt,
             qpos, qvel, qacc, xfrc, rot, vstate, cmd, wind, ext, wind_on, wind_t, wind_series,
             origin, feet, foot_radius, rec, row0 + k * n, c_qacc, qrel,
         )  # fmt: skip

@@ -234,6 +234,18 @@ _MODES = {"linear": 0, "hold": 1, "quat": 2}
 
 
 @jit
+def _block_mean(rows, pos, m, out):  # pragma: no cover - compiled
+    """``out[i] = (rows[p - m + 1] + ... + rows[p]) / m`` for ``p = pos[i]``, summed in that order."""
+    for i in range(pos.shape[0]):
+        p0 = pos[i] - (m - 1)
+        for c in range(rows.shape[1]):
+            acc = rows[p0, c]
+            for j in range(1, m):
+                acc = acc + rows[p0 + j, c]
+            out[i, c] = acc / m
+
+
+@jit
 def _interp_kernel(th, fh, r, modes, out, ia, ib):  # pragma: no cover - compiled
     """Truth ``(th, fh)`` at the increasing instants ``r`` (module docstring's rules).
 
@@ -412,10 +424,8 @@ class ClockedSensorModel:
             rows = y if self._block is None else np.concatenate([self._block, y], axis=0)
             offset = rows.shape[0] - y.shape[0]
             pos = is_out + offset
-            acc = rows[pos - (self.m - 1)]
-            for i in range(1, self.m):
-                acc = acc + rows[pos - (self.m - 1) + i]
-            y_out = acc / self.m
+            y_out = np.empty((pos.size, rows.shape[1]))
+            _block_mean(rows, pos, self.m, y_out)
             self._block = rows[-(self.m - 1) :]
         else:
             y_out = y[is_out]
