@@ -176,11 +176,16 @@ def main() -> None:
 
     if args.no_flight:
         return
-    d = full_flight(config, args.flight_s)
+    d = full_flight(config, args.flight_s, reps)
     print(
         f"  (d) {args.flight_s:.0f} s manual plan ({d['duration']:.1f} s floor to floor), every effect "
         f"and sensor: {d['us']:7.2f} us per physics step, real-time factor {d['rtf']:6.1f}x, "
         f"ratio to bare mj_step {d['us'] / bare_us:6.1f}"
+    )
+    print(
+        f"      bare mj_step replaying this flight's forces (its contacts included, no Python): "
+        f"{d['replay_us']:5.2f} us/step, real-time factor {1e3 / d['replay_us'] * config.dt * 1e3:6.1f}x; "
+        f"ratio (d) / replay {d['us'] / d['replay_us']:5.2f}"
     )
     print(
         f"      of which sensors (bulk) {d['sensor_us']:6.2f} us/step; without them "
@@ -222,30 +227,78 @@ def _scripts(n: int, plan_s: float, first_seed: int = 0) -> list:
     return [FlightScript(ManualPilot(first_seed + i, duration=plan_s)) for i in range(n)]
 
 
-def full_flight(config: SimConfig, plan_s: float) -> dict:
-    """One manual flight through ``sim.flight.fly`` (after a warm-up): real-time factor, cost per
-    physics step, and the part of it spent producing the sensor streams (timed again alone)."""
+def full_flight(config: SimConfig, plan_s: float, repeats: int = 1) -> dict:
+    """One manual flight through ``sim.flight.fly`` (after a warm-up), best of ``repeats``: its
+    real-time factor, cost per physics step, the part of it spent producing the sensor streams
+    (timed again alone), and the floor: ``mj_step`` alone, called from compiled code through the
+    same C entry point as the loop, with the flight's recorded forces applied step by step."""
     from flightlog import Flight
     from sim.flight import fly
     from sim.sensors import SensorSuiteParams, simulate_sensors
 
     fly(_scripts(1, 1.0, 1)[0], config=config, seed=1)  # compile and warm up
     script = _scripts(1, plan_s)[0]
-    t0 = time.perf_counter()
-    flight = fly(script, config=config, seed=0)
-    wall = time.perf_counter() - t0
+    wall = float("inf")
+    for _ in range(max(repeats, 1)):
+        t0 = time.perf_counter()
+        flight = fly(script, config=config, seed=0)
+        wall = min(wall, time.perf_counter() - t0)
     steps = len(flight["truth"])
     truth_only = Flight([flight["truth"]], flight.metadata)
-    t0 = time.perf_counter()
-    simulate_sensors(truth_only, SensorSuiteParams(), seed=0)
-    t_sens = time.perf_counter() - t0
+    t_sens = float("inf")
+    for _ in range(max(repeats, 1)):
+        t0 = time.perf_counter()
+        simulate_sensors(truth_only, SensorSuiteParams(), seed=0)
+        t_sens = min(t_sens, time.perf_counter() - t0)
     return {
         "duration": flight.duration,
         "rtf": flight.duration / wall,
         "us": wall / steps * 1e6,
         "sensor_us": t_sens / steps * 1e6,
         "rtf_no_sensors": flight.duration / (wall - t_sens),
+        "replay_us": _replay_floor(config, script, 0, flight["truth"], repeats) * 1e6,
     }
+
+
+def _replay_floor(config: SimConfig, script, seed: int, truth, repeats: int) -> float:
+    """Seconds per step of ``mj_step`` alone over a flight: the flight is re-run once through the
+    simulator from its start with its seed and commands (the same physics, so the same states;
+    checked), its ``xfrc_applied`` rows are kept, then MuJoCo is stepped from the same start with
+    those forces and nothing else."""
+    from numba import njit
+
+    from sim import loop
+    from sim.flight import flight_seeds
+
+    start = np.asarray(script.plan.start, dtype=float)
+    start_state = {
+        "seed": flight_seeds(seed)[0],
+        "position_ned": (start[0], start[1], -config.vehicle.gear_height),
+        "yaw": float(script.plan.sample(0.0).yaw[0]),
+    }
+    sim = Simulator(config)
+    sim.reset(**start_state)
+    sim.advance(np.ascontiguousarray(truth["motor_command"]))
+    if not np.array_equal(sim.truth_arrays()["position"], truth["position"]):
+        raise RuntimeError("replay: the re-run did not reproduce the flight")
+    rows = sim._record.rows[: sim.n_recorded]  # noqa: SLF001 - the recorded kernel rows
+    xfrc = np.ascontiguousarray(rows[:, kernel.C_XFRC : kernel.C_XFRC + 6])
+
+    @njit(cache=False)
+    def replay(fn_step, m_addr, d_addr, xrow, forces):  # pragma: no cover - compiled
+        for k in range(forces.shape[0]):
+            for c in range(6):
+                xrow[c] = forces[k, c]
+            loop._call_pp(fn_step, m_addr, d_addr)  # noqa: SLF001
+
+    best = float("inf")
+    for _ in range(max(repeats, 1) + 1):  # the first call compiles
+        sim.reset(**start_state)
+        d = sim.data
+        t0 = time.perf_counter()
+        replay(loop.mujoco_function("mj_step"), sim.model._address, d._address, sim._xfrc_rows[0], xfrc)  # noqa: SLF001
+        best = min(best, time.perf_counter() - t0)
+    return best / xfrc.shape[0]
 
 
 def batch_flights(config: SimConfig, size: int, plan_s: float, first_seed: int = 0) -> dict:
