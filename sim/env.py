@@ -262,7 +262,7 @@ class QuadrotorEnv(gym.Env):
             self._rec = None
 
     # ------------------------------------------------------------------ helpers
-    def flight(self):
+    def flight(self, sensor_streams=None):
         """The episode so far as a Flight: truth, every sensor stream, the controller's mode and land
         detector. Without streamed sensors they are produced in bulk now from the same seed, which
         gives the same numbers (the sensor models' bulk and streaming forms are identical)."""
@@ -277,7 +277,9 @@ class QuadrotorEnv(gym.Env):
             modes if self.action_mode == "position" else None,
             self.estimator,
             self.action_mode,
-            streams=self.sensors.streams() if self.sensors is not None else None,
+            streams=sensor_streams
+            if sensor_streams is not None
+            else (self.sensors.streams() if self.sensors is not None else None),
         )
 
     def _command(self, a: np.ndarray) -> np.ndarray:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict
 
 import numpy as np
@@ -26,7 +27,7 @@ from flightlog import FieldSpec, Flight, Stream
 
 from .estimates import ControllerInputs, EstimatorParams
 from .pilots import FlightScript
-from .sensors import SensorSuiteParams, simulate_sensors
+from .sensors import SensorSuiteModel, SensorSuiteParams, simulate_sensors
 from .vehicle import SimConfig
 
 #: rate of the pilot's setpoints (PX4's trajectory_setpoint comes at 50-100 Hz)
@@ -100,19 +101,38 @@ def fly(
     env.sim.reserve(n_steps * env.physics_per_step)
     action = np.zeros(5)
     last_report = -math.inf
-    for _ in range(n_steps):
-        t = env.sim.time
-        env.step(action)
-        if progress is not None and t - last_report >= 1.0:
-            progress(t)
-            last_report = t
-    flight = env.flight()
+    # the sensor streams are produced while the flight goes on: a worker thread feeds each
+    # stretch of truth to the streaming sensor suite (the same numbers as the bulk suite) while
+    # the compiled loop, which releases the GIL, flies the next one
+    suite = SensorSuiteModel(env.sensor_params, seed=env._sensor_seed)  # noqa: SLF001
+    sim = env.sim
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        pending = None
+        fed = 0
+        for _ in range(n_steps):
+            t = sim.time
+            env.step(action)
+            n = sim.n_recorded
+            if pending is not None:
+                pending.result()
+            pending = pool.submit(_feed_sensors, suite, sim, fed, n)
+            fed = n
+            if progress is not None and t - last_report >= 1.0:
+                progress(t)
+                last_report = t
+        if pending is not None:
+            pending.result()
+    flight = env.flight(sensor_streams=suite.streams())
     env.close()
     meta = dict(flight.metadata)
     meta.update({"script": describe_script(script), "seed": int(seed), "source": "sim"})
     if metadata:
         meta.update(metadata)
     return Flight(list(flight.streams.values()), meta)
+
+
+def _feed_sensors(suite: SensorSuiteModel, sim, start: int, stop: int) -> None:
+    suite.feed(sim.truth_arrays(start, stop))
 
 
 def flight_from_truth(

@@ -802,12 +802,11 @@ class Simulator:
         """Number of physics steps recorded since the last reset."""
         return self._record.n
 
-    def truth_arrays(self, start: int = 0) -> dict[str, np.ndarray]:
-        """The truth fields (NED / FRD) of the steps ``start, start + 1, ...`` and their times ``t``.
-
-        Cheap for a short tail (the environment feeds its sensors with it every step).
-        """
-        return truth_from_record(self._record, start, self.dt, self.vehicle.rho)
+    def truth_arrays(self, start: int = 0, stop: int | None = None) -> dict[str, np.ndarray]:
+        """The truth fields (NED / FRD) of the steps ``start, ..., stop - 1`` (default: every step
+        recorded) and their times ``t``. Cheap for a short tail (the environment feeds its sensors
+        with it every step)."""
+        return truth_from_record(self._record, start, self.dt, self.vehicle.rho, stop)
 
     def truth_stream(self) -> Stream:
         """The ``truth`` stream (NED / FRD) of every step since the last reset."""
@@ -833,9 +832,12 @@ class Simulator:
 _SQRT_HALF = math.sqrt(0.5)
 
 
-def truth_from_record(record: _Record, start: int, dt: float, rho: float) -> dict[str, np.ndarray]:
-    """The truth fields (NED / FRD) and times ``t`` of a record's steps ``start, start + 1, ...``."""
-    n = record.n
+def truth_from_record(
+    record: _Record, start: int, dt: float, rho: float, stop: int | None = None
+) -> dict[str, np.ndarray]:
+    """The truth fields (NED / FRD) and times ``t`` of a record's steps ``start, ..., stop - 1``
+    (default: up to the last one recorded)."""
+    n = record.n if stop is None else min(int(stop), record.n)
     r = {k: v[start:n] for k, v in record.buf.items()}
     qpos, qvel, qacc = r["qpos"], r["qvel"], r["qacc"]
     return {

@@ -197,3 +197,21 @@ def test_fly_batch_matches_fly():
         assert set(fb.streams) == set(fa.streams)
         assert fb.metadata["seed"] == seed and fb.metadata["batch"]["size"] == 3
         np.testing.assert_allclose(fb["imu"]["accel"][:100], fa["imu"]["accel"][:100], atol=1e-6)
+
+
+def test_fly_produces_the_bulk_sensor_streams_while_flying():
+    """fly() feeds the streaming sensor suite stretch by stretch in a worker thread during the
+    flight; every stream equals the bulk suite run afterwards on the same truth and seed."""
+    from flightlog import Flight
+    from sim.flight import flight_seeds, fly
+    from sim.pilots import FlightScript, ManualPilot
+    from sim.sensors import SensorSuiteParams, simulate_sensors
+
+    f = fly(FlightScript(ManualPilot(6, duration=3.0)), seed=9)
+    bulk = simulate_sensors(Flight([f["truth"]], f.metadata), SensorSuiteParams(), seed=flight_seeds(9)[1])
+    assert len(bulk) >= 8
+    for name, stream in bulk.items():
+        assert name in f.streams
+        np.testing.assert_array_equal(f[name].t, stream.t, err_msg=name)
+        for key, values in stream.fields.items():
+            np.testing.assert_array_equal(f[name][key], values, err_msg=f"{name}.{key}")
