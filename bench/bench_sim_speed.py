@@ -207,6 +207,12 @@ def main() -> None:
     if args.no_batch:
         return
     for size in args.batch:
+        floor = batch_floor(config, size, n)
+        print(
+            f"  (g) batch of {size:3d}, bare mj_step of its model (no effects, no control): "
+            f"{floor['air']:5.2f} us per vehicle-step in the air ({1e3 / floor['air']:6.0f}x), "
+            f"{floor['ground']:5.2f} on the feet ({1e3 / floor['ground']:6.0f}x)"
+        )
         g = batch_flights(config, size, args.flight_s)
         print(
             f"  (g) batch of {size:3d} in one model: aggregate real-time factor {g['rtf']:7.1f}x with "
@@ -324,6 +330,33 @@ def batch_flights(config: SimConfig, size: int, plan_s: float, first_seed: int =
         "us_no_sensors": wall_ns / steps * 1e6,
         "flight_s": total,
     }
+
+
+def batch_floor(config: SimConfig, size: int, steps: int) -> dict:
+    """Microseconds per vehicle-step of a bare ``mujoco.mj_step`` loop on the batch model: every
+    vehicle held in the air (gravity off, no contact) and every vehicle resting on its feet."""
+    from sim.batch import BatchSimulator
+
+    batch = BatchSimulator(config, size)
+    m, d = batch.model, batch.data
+    out = {}
+    for label in ("air", "ground"):
+        batch.reset(list(range(size)))
+        g = m.opt.gravity.copy()
+        if label == "air":
+            batch._qpos[:, 2] = 2.0  # noqa: SLF001 - the batch's qpos rows
+            m.opt.gravity[:] = 0.0
+        for _ in range(50):
+            mujoco.mj_step(m, d)
+        calls = max(steps // size, 100)
+
+        def run(calls=calls) -> None:
+            for _ in range(calls):
+                mujoco.mj_step(m, d)
+
+        out[label] = _best(run, 3) / (calls * size) * 1e6
+        m.opt.gravity[:] = g
+    return out
 
 
 def _batch_worker(args: tuple) -> dict:
