@@ -13,8 +13,10 @@ In one run, with ``time.perf_counter`` (best of ``--repeats``):
     parts off (induced flow; the rotor table) in the same run.
 
 (d) a whole 60 s manual flight (``sim.flight.fly``: floor, takeoff, the manual pilot, landing,
-    floor) with every dynamics effect and every sensor at the paper's rates, 1 kHz physics: the
-    real-time factor, and the ratio to (b) on the same number of steps;
+    floor) with every dynamics effect and every sensor at the paper's rates, 1 kHz physics, best
+    of ``--repeats``: the real-time factor, the ratio to (b) on the same number of steps, and the
+    floor of this flight -- ``mj_step`` alone, from compiled code, replaying the flight's recorded
+    forces (its floor contacts included) -- with the ratio to it; the sensor suite timed apart;
 (e) RotorPy (PyPI ``rotorpy``) flying 60 s at the same physics rate, in its own virtual
     environment (``bench/.venv-rotorpy``, created with pip on first use, or ``$ROTORPY_PYTHON``),
     through ``bench/rotorpy_flight.py``; our flight's real-time factor divided by RotorPy's;
@@ -23,11 +25,13 @@ In one run, with ``time.perf_counter`` (best of ``--repeats``):
     effects and the controllers of all of them in one compiled loop): ``N`` manual flights of the
     same length as (d), the aggregate real-time factor (``N`` x flight time / wall time) with and
     without the sensor streams, for each ``--batch`` size; then the same with two processes, one
-    batch each (``--workers 2``, the machine's two cores).
+    batch each (``--workers 2``, the machine's two cores); and the batch model's own floor, a bare
+    ``mj_step`` loop with every vehicle held in the air and every vehicle on its feet.
 
 (d) and (g) fly with every dynamics effect, Dryden wind included, as (a).
 
-Run: ``python bench/bench_sim_speed.py [--steps N] [--repeats R] [--no-flight] [--no-rotorpy]``
+Run: ``python bench/bench_sim_speed.py [--steps N] [--repeats R] [--flight-s S] [--batch N ...]
+[--no-flight] [--no-rotorpy] [--no-batch]``
 """
 
 from __future__ import annotations
@@ -188,8 +192,8 @@ def main() -> None:
         f"ratio (d) / replay {d['us'] / d['replay_us']:5.2f}"
     )
     print(
-        f"      of which sensors (bulk) {d['sensor_us']:6.2f} us/step; without them "
-        f"{d['us'] - d['sensor_us']:6.2f} us/step, real-time factor {d['rtf_no_sensors']:6.1f}x"
+        f"      the sensor streams alone (bulk suite, timed apart): {d['sensor_us']:5.2f} us/step; "
+        "fly() produces them in a worker thread while the loop flies"
     )
     flight_rtf = d["rtf"]
     if not args.no_rotorpy:
@@ -261,7 +265,6 @@ def full_flight(config: SimConfig, plan_s: float, repeats: int = 1) -> dict:
         "rtf": flight.duration / wall,
         "us": wall / steps * 1e6,
         "sensor_us": t_sens / steps * 1e6,
-        "rtf_no_sensors": flight.duration / (wall - t_sens),
         "replay_us": _replay_floor(config, script, 0, flight["truth"], repeats) * 1e6,
     }
 
