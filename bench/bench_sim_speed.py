@@ -20,7 +20,8 @@ In one run, with ``time.perf_counter`` (best of ``--repeats``):
 (e) RotorPy (PyPI ``rotorpy``) flying 60 s at the same physics rate, in its own virtual
     environment (``bench/.venv-rotorpy``, created with pip on first use, or ``$ROTORPY_PYTHON``),
     through ``bench/rotorpy_flight.py``; our flight's real-time factor divided by RotorPy's;
-(f) flights per minute of ``aio generate --workers 2`` (4 manual flights of 20 s, a fresh folder);
+(f) flights per minute of ``aio generate --workers 2`` (8 manual flights of 20 s, a fresh folder,
+    the command's start-up included);
 (g) the batched mode (:func:`sim.flight.fly_batch`: ``N`` vehicles in one MuJoCo model, the
     effects and the controllers of all of them in one compiled loop): ``N`` manual flights of the
     same length as (d), the aggregate real-time factor (``N`` x flight time / wall time) with and
@@ -415,7 +416,7 @@ def rotorpy_flight(duration: float, rate_hz: float) -> dict | None:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def generate_rate(flights: int = 4, duration: float = 20.0) -> float:
+def generate_rate(flights: int = 8, duration: float = 20.0) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [
             sys.executable,

@@ -153,8 +153,9 @@ def _sample_overrides(cfg: GenerateConfig, rng: np.random.Generator) -> tuple[di
     return overrides, sampled
 
 
-def fly_one(cfg: GenerateConfig, index: int):
-    """Fly flight ``index`` of the dataset described by ``cfg`` (deterministic)."""
+def fly_one(cfg: GenerateConfig, index: int, overlap_sensors: bool = True):
+    """Fly flight ``index`` of the dataset described by ``cfg`` (deterministic; ``overlap_sensors``
+    as in :func:`sim.flight.fly`, the same numbers either way)."""
     from .flight import fly
     from .vehicle import SimConfig, load_vehicle
 
@@ -170,15 +171,16 @@ def fly_one(cfg: GenerateConfig, index: int):
         config,
         seed=s_fly,
         metadata={"dataset_index": int(index), "randomized": sampled, "generate": cfg.to_dict()},
+        overlap_sensors=overlap_sensors,
     )
 
 
-def _worker(args: tuple[str, dict, int, str, str]) -> tuple[str, float]:
-    root, cfg_dict, index, fid, split = args
+def _worker(args: tuple[str, dict, int, str, str, bool]) -> tuple[str, float]:
+    root, cfg_dict, index, fid, split, overlap = args
     cfg = GenerateConfig(
         **{**cfg_dict, "arena": tuple(cfg_dict["arena"]), "splits": tuple(cfg_dict["splits"])}
     )
-    flight = fly_one(cfg, index)
+    flight = fly_one(cfg, index, overlap_sensors=overlap)
     ds = Dataset.open(root, verify=False)
     ds.add(flight, fid, split)
     return fid, flight.duration
@@ -224,7 +226,10 @@ def generate(
     done = len(ids) - len(todo)
     if log and done:
         log(f"{root}: {done} of {len(ids)} flights already done and verified, {len(todo)} to fly")
-    jobs = [(str(root), cfg.to_dict(), i, fid, split_of[fid]) for i, fid in todo]
+    # one worker: the sensors of each flight in a second thread; several: every core is busy
+    # flying already, and the bulk sensor suite is the less work (sim.flight.fly)
+    overlap = workers <= 1
+    jobs = [(str(root), cfg.to_dict(), i, fid, split_of[fid], overlap) for i, fid in todo]
     bar = tqdm(total=len(ids), initial=done, unit="flight", desc="generate", disable=not progress)
     try:
         if workers <= 1 or len(jobs) <= 1:

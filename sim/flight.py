@@ -65,11 +65,16 @@ def fly(
     estimator: EstimatorParams | None = None,
     progress: Callable[[float], None] | None = None,
     metadata: dict | None = None,
+    overlap_sensors: bool = True,
 ) -> Flight:
     """Fly ``script`` from the floor to the floor and return the flight with every stream.
 
     ``seed`` fixes everything random (wind, estimate errors, sensor noise): the same arguments give
     bit-identical flights. ``progress`` is called with the simulated time about once a second.
+    ``overlap_sensors`` produces the sensor streams in a worker thread while the loop flies (the
+    streaming suite: the quickest single flight when a second core is idle); ``False`` produces
+    them in bulk afterwards (less work in all: better when every core is busy, as in a dataset
+    generated with several workers). Both give the same numbers.
     """
     from .env import QuadrotorEnv, setpoint_table
 
@@ -104,7 +109,7 @@ def fly(
     # the sensor streams are produced while the flight goes on: a worker thread feeds each
     # stretch of truth to the streaming sensor suite (the same numbers as the bulk suite) while
     # the compiled loop, which releases the GIL, flies the next one
-    suite = SensorSuiteModel(env.sensor_params, seed=env._sensor_seed)  # noqa: SLF001
+    suite = SensorSuiteModel(env.sensor_params, seed=env._sensor_seed) if overlap_sensors else None  # noqa: SLF001
     sim = env.sim
     with ThreadPoolExecutor(max_workers=1) as pool:
         pending = None
@@ -113,16 +118,17 @@ def fly(
             t = sim.time
             env.step(action)
             n = sim.n_recorded
-            if pending is not None:
-                pending.result()
-            pending = pool.submit(_feed_sensors, suite, sim, fed, n)
-            fed = n
+            if suite is not None:
+                if pending is not None:
+                    pending.result()
+                pending = pool.submit(_feed_sensors, suite, sim, fed, n)
+                fed = n
             if progress is not None and t - last_report >= 1.0:
                 progress(t)
                 last_report = t
         if pending is not None:
             pending.result()
-    flight = env.flight(sensor_streams=suite.streams())
+    flight = env.flight(sensor_streams=suite.streams() if suite is not None else None)
     env.close()
     meta = dict(flight.metadata)
     meta.update({"script": describe_script(script), "seed": int(seed), "source": "sim"})

@@ -210,6 +210,9 @@ def test_fly_produces_the_bulk_sensor_streams_while_flying():
     f = fly(FlightScript(ManualPilot(6, duration=3.0)), seed=9)
     bulk = simulate_sensors(Flight([f["truth"]], f.metadata), SensorSuiteParams(), seed=flight_seeds(9)[1])
     assert len(bulk) >= 8
+    g = fly(FlightScript(ManualPilot(6, duration=3.0)), seed=9, overlap_sensors=False)
+    assert set(g.streams) == set(f.streams)
+    np.testing.assert_array_equal(g["anemometer"]["flow"], f["anemometer"]["flow"])
     for name, stream in bulk.items():
         assert name in f.streams
         np.testing.assert_array_equal(f[name].t, stream.t, err_msg=name)
