@@ -101,9 +101,9 @@ def fly(
     n_sp = int(math.ceil(script.total_duration * SETPOINT_HZ)) + 1
     t_sp = np.arange(n_sp) / SETPOINT_HZ
     env.set_setpoint_table(0.0, 1.0 / SETPOINT_HZ, setpoint_table(script.setpoints(t_sp)))
-    step_s = env.physics_per_step * config.dt
-    n_steps = int(math.ceil(script.total_duration / step_s - 1e-9))
-    env.sim.reserve(n_steps * env.physics_per_step)
+    n_total = int(math.ceil(script.total_duration / config.dt - 1e-9))
+    per_step = env.physics_per_step
+    env.sim.reserve(n_total)
     action = np.zeros(5)
     last_report = -math.inf
     # the sensor streams are produced while the flight goes on: a worker thread feeds each
@@ -114,8 +114,10 @@ def fly(
     with ThreadPoolExecutor(max_workers=1) as pool:
         pending = None
         fed = 0
-        for _ in range(n_steps):
+        while sim.n_recorded < n_total:
             t = sim.time
+            # the last environment step is cut to end the flight exactly at the script's end
+            env.physics_per_step = min(per_step, n_total - sim.n_recorded)
             env.step(action)
             n = sim.n_recorded
             if suite is not None:

@@ -189,8 +189,8 @@ def test_fly_batch_matches_fly():
     for script, seed, fb in zip(scripts, seeds, together, strict=True):
         fa = fly(script, seed=seed)
         ta, tb = fa["truth"], fb["truth"]
-        n = min(len(ta), len(tb))
-        assert abs(len(ta) - len(tb)) < 500  # fly runs whole environment steps
+        assert len(ta) == len(tb) == int(np.ceil(script.total_duration / 1e-3 - 1e-9))
+        n = len(ta)
         assert ta["height"].max() > 0.8
         np.testing.assert_allclose(tb["position"][:n], ta["position"][:n], atol=1e-6)
         np.testing.assert_array_equal(fb["fc_mode"]["mode"][:n], fa["fc_mode"]["mode"][:n])
