@@ -146,12 +146,7 @@ class BatchSimulator:
         self._n_anem = v.n_anemometers
         self._kp = kernel_mod.kernel_params(v)
         self._wind_on = self.flags.wind
-        self._bits = (
-            kernel_mod.effect_bits(self.flags)
-            | kernel_mod.WITH_FLOW
-            | kernel_mod.SOLVE_VOLTAGE
-            | kernel_mod.ADVANCE
-        )
+        self._bits = kernel_mod.stepping_bits(self.flags)
         n_ = self.n
         self._rot = np.zeros((n_, 3, 3))
         self._cmd = np.zeros((n_, 4))

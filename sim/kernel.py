@@ -72,6 +72,7 @@ __all__ = [
     "SOLVE_VOLTAGE",
     "WITH_FLOW",
     "effect_bits",
+    "stepping_bits",
     "kernel_params",
     "n_columns",
     "step_dynamics",
@@ -112,6 +113,12 @@ _EFFECT_BITS = {
 def effect_bits(flags) -> int:
     """The ``flags`` bits of an :class:`sim.simulator.EffectFlags` (or any object with the names)."""
     return sum(bit for name, bit in _EFFECT_BITS.items() if getattr(flags, name))
+
+
+def stepping_bits(flags) -> int:
+    """The bits a simulation loop steps with: the effects of ``flags``, the anemometer flow, the
+    solved bus voltage, and the state advanced in place."""
+    return effect_bits(flags) | WITH_FLOW | SOLVE_VOLTAGE | ADVANCE
 
 
 # ------------------------------------------------------------------ output columns

@@ -321,12 +321,7 @@ class _Record:
     }
 
     def __init__(self, n_anem: int, capacity: int = 4096) -> None:
-        self.n_anem = n_anem
-        self.width_kernel = kernel_mod.n_columns(n_anem)
-        self.c_qacc = self.width_kernel
-        self.c_on_ground = self.width_kernel + 6
-        self.qacc_slice = slice(self.c_qacc, self.c_qacc + 6)
-        self.width = self.width_kernel + 7
+        self._layout(n_anem)
         self.n = 0
         self._set(np.zeros((capacity, self.width)))
 
@@ -350,15 +345,18 @@ class _Record:
     def wrap(cls, rows: np.ndarray, n: int, n_anem: int) -> _Record:
         """A record over existing rows (e.g. one vehicle's rows of a batch), ``n`` of them filled."""
         rec = cls.__new__(cls)
-        rec.n_anem = n_anem
-        rec.width_kernel = kernel_mod.n_columns(n_anem)
-        rec.c_qacc = rec.width_kernel
-        rec.c_on_ground = rec.width_kernel + 6
-        rec.qacc_slice = slice(rec.c_qacc, rec.c_qacc + 6)
-        rec.width = rec.width_kernel + 7
+        rec._layout(n_anem)
         rec.n = n
         rec._set(rows)
         return rec
+
+    def _layout(self, n_anem: int) -> None:
+        self.n_anem = n_anem
+        self.width_kernel = kernel_mod.n_columns(n_anem)
+        self.c_qacc = self.width_kernel
+        self.c_on_ground = self.width_kernel + 6
+        self.qacc_slice = slice(self.c_qacc, self.c_qacc + 6)
+        self.width = self.width_kernel + 7
 
     def reserve(self, extra: int) -> None:
         need = self.n + extra
@@ -406,12 +404,7 @@ class Simulator:
         self._kp = kernel_mod.kernel_params(self.vehicle)
         self._exact_rotor = self.vehicle.rotor.solver != "table"
         self._wind_on = self.flags.wind
-        self._bits = (
-            kernel_mod.effect_bits(self.flags)
-            | kernel_mod.WITH_FLOW
-            | kernel_mod.SOLVE_VOLTAGE
-            | kernel_mod.ADVANCE
-        )
+        self._bits = kernel_mod.stepping_bits(self.flags)
         self._rot = np.zeros((1, 3, 3))
         self._rot9 = self._rot.reshape(9)  # a view: mju_quat2Mat writes the kernel's input
         self._cmd = np.zeros((1, 4))
