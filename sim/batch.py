@@ -206,6 +206,7 @@ class BatchSimulator:
         self.n_rotor_clamped = 0
         self._rows = np.zeros((max(int(capacity_s / self.dt), 1) * n, kernel_mod.n_columns(self._n_anem) + 7))
         self._n_rec = 0
+        self._flow_done = 0  # vehicle-steps whose rows hold their induced flow
         self._wind_t = np.zeros(1)
         self._wind_series = np.zeros((n, 1, 3))
         if self._wind_on:
@@ -255,7 +256,7 @@ class BatchSimulator:
         )
         body = (
             *self._kp,
-            self._bits,
+            self._bits & ~kernel_mod.WITH_FLOW,  # filled in when the truth is read (Simulator)
             self.dt,
             self._qpos,
             self._qvel,
@@ -287,6 +288,14 @@ class BatchSimulator:
     def _record(self, i: int, n_steps: int | None = None) -> _Record:
         if not 0 <= i < self.n:
             raise ValidationError(f"BatchSimulator: vehicle {i} out of range 0..{self.n - 1}")
+        if self._flow_done < self._n_rec:
+            from . import loop
+
+            loop.fill_flow(
+                loop.mujoco_function("mju_quat2Mat"), *self._kp, self._bits, self._rows,
+                self._flow_done * self.n, self._n_rec * self.n,
+            )  # fmt: skip
+            self._flow_done = self._n_rec
         n = self._n_rec if n_steps is None else min(int(n_steps), self._n_rec)
         rows = self._rows[i : self._n_rec * self.n : self.n]
         return _Record.wrap(rows, n, self._n_anem)

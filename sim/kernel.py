@@ -376,6 +376,49 @@ def work_size(n_anem):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def flow_into_row(
+    parts, with_flow, downwash_on, gflow_on, vind, air, height, down, row, flow_out, flow_scratch
+):  # pragma: no cover - compiled
+    """Step 7 of the kernel for one row: the induced flow at the anemometers (FLU) and the
+    barometer disturbance from the rotors' induced velocities ``vind`` (4,), the body air velocity
+    ``air`` (3,), the CoM ``height`` and the world's down axis in the body ``down`` (3,); zero when
+    ``with_flow`` is off or no rotor induces any flow. The flow feeds nothing back into the
+    dynamics, so a loop may evaluate it later from the recorded row (:func:`sim.loop.fill_flow`)."""
+    scalars = parts[P_SCALARS]
+    flow = parts[P_FLOW]
+    anem_pos = parts[P_ANEM]
+    n_anem = anem_pos.shape[0]
+    spinning_flow = False
+    for k in range(4):
+        if vind[k] != 0.0:
+            spinning_flow = True
+    if with_flow and spinning_flow:
+        induced_flow_core(
+            anem_pos,
+            parts[P_ROTOR_POS],
+            parts[P_GEO],
+            vind,
+            air,
+            height,
+            down,
+            scalars[S_RADIUS],
+            flow,
+            downwash_on,
+            gflow_on,
+            flow_out,
+            flow_scratch,
+        )
+        for j in range(n_anem):
+            for c in range(3):
+                row[C_FLOW + 3 * j + c] = flow_out[j, c]
+        row[C_BARO] = baro_core(height, vind, scalars[S_RHO], flow) if gflow_on else 0.0
+    else:
+        for j in range(3 * n_anem):
+            row[C_FLOW + j] = 0.0
+        row[C_BARO] = 0.0
+
+
+@njit(cache=True, nogil=True)
 def step_parts(
     parts, flags, dt, qpos, rot_wb, qvel, vstate, command, wind, external, out, row0, xfrc, work
 ):  # pragma: no cover - compiled
@@ -627,34 +670,9 @@ def step_parts(
         row[C_SOCN] = soc_n
         row[C_VRCN] = v_rc_n
         # 7. induced flow at the anemometers and the barometer disturbance
-        spinning_flow = False
-        for k in range(4):
-            if vind[k] != 0.0:
-                spinning_flow = True
-        if with_flow and spinning_flow:
-            induced_flow_core(
-                anem_pos,
-                rotor_pos,
-                flow_geo,
-                vind,
-                air,
-                height,
-                down,
-                big_r,
-                flow,
-                downwash_on,
-                gflow_on,
-                flow_out,
-                flow_scratch,
-            )
-            for j in range(n_anem):
-                for c in range(3):
-                    row[C_FLOW + 3 * j + c] = flow_out[j, c]
-            row[C_BARO] = baro_core(height, vind, rho, flow) if gflow_on else 0.0
-        else:
-            for j in range(3 * n_anem):
-                row[C_FLOW + j] = 0.0
-            row[C_BARO] = 0.0
+        flow_into_row(
+            parts, with_flow, downwash_on, gflow_on, vind, air, height, down, row, flow_out, flow_scratch
+        )
         if advance:
             for m in range(4):
                 vstate[i, m] = row[C_OMN + m]

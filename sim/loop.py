@@ -173,6 +173,40 @@ def _physics_step(
 
 
 @njit(cache=True, nogil=True)
+def fill_flow(fn_q2m, blob, offsets, bits, rows, start, stop):  # pragma: no cover - compiled
+    """The induced flow and barometer disturbance of the recorded rows ``[start, stop)``
+    (:func:`sim.kernel.flow_into_row` on each row's induced velocities, air velocity, height and
+    attitude; the body matrix from ``mju_quat2Mat`` as in the step). The loops step with the
+    flow left out (it feeds nothing back) and the simulator fills it in here when the truth is
+    read, possibly in another thread: the same numbers as computing it in the step."""
+    parts = kernel_mod.unpack(blob, offsets)
+    n_anem = offsets[offsets.shape[0] - 1]
+    rot = np.empty((3, 3))
+    q = np.empty(4)
+    vind = np.empty(4)
+    air = np.empty(3)
+    down = np.empty(3)
+    flow_out = np.empty((n_anem, 3))
+    scratch = np.empty(4 * (n_anem + 10))
+    with_flow = (bits & kernel_mod.WITH_FLOW) != 0
+    downwash_on = (bits & kernel_mod.DOWNWASH) != 0
+    gflow_on = (bits & kernel_mod.GROUND_FLOW) != 0
+    for r in range(start, stop):
+        row = rows[r]
+        for c in range(4):
+            q[c] = row[kernel_mod.C_QPOS + 3 + c]
+            vind[c] = row[kernel_mod.C_VIND + c]
+        _call_pp(fn_q2m, rot.ctypes.data, q.ctypes.data)
+        for c in range(3):
+            air[c] = row[kernel_mod.C_AIR + c]
+            down[c] = -rot[2, c]
+        kernel_mod.flow_into_row(
+            parts, with_flow, downwash_on, gflow_on, vind, air, row[kernel_mod.C_QPOS + 2], down, row,
+            flow_out, scratch,
+        )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
 def run_commands(
     fn_step,
     fn_q2m,

@@ -422,6 +422,7 @@ class Simulator:
         self.n_rotor_clamped = 0
         self._seed: int | None = None
         self._record = _Record(self._n_anem)
+        self._flow_done = 0
         self._wind_t: np.ndarray | None = None
         self._wind_series: np.ndarray | None = None
 
@@ -575,6 +576,7 @@ class Simulator:
         self._ext[:] = 0.0
         self.n_rotor_clamped = 0
         self._record = _Record(self._n_anem)
+        self._flow_done = 0  # rows [0, _flow_done) hold their induced flow
         self._bind_kernel_args()
         self._wind_t = None
         self._wind_series = None
@@ -663,6 +665,8 @@ class Simulator:
             wind_fx.wind_at_core(t, self._wind_t, self._wind_series, self._wind_row)
         rec = self._record
         k = rec.n
+        if self._flow_done < k:
+            self._complete_flow(k)
         if k >= rec.capacity:
             rec.reserve(1)
         if self._kargs[-1] is not rec.rows:  # the record grew (here or in run)
@@ -682,6 +686,7 @@ class Simulator:
         r[rec.qacc_slice] = self._qacc
         r[rec.c_on_ground] = 1.0 if self.data.ncon > 0 else 0.0
         rec.n = k + 1
+        self._flow_done = k + 1
         self._step_index += 1
 
     def loop_physics(self, n_steps: int) -> tuple:
@@ -716,7 +721,7 @@ class Simulator:
         )
         body = (
             *self._kp,
-            self._bits,
+            self._bits & ~kernel_mod.WITH_FLOW,  # the flow is filled in when the truth is read
             self.dt,
             self._qpos_rows,
             self._qvel_rows,
@@ -738,6 +743,19 @@ class Simulator:
             rec.c_qacc,
         )
         return cfuncs, body
+
+    def _complete_flow(self, stop: int) -> None:
+        """Fill in the induced flow of the rows the compiled loop left without it, up to ``stop``
+        (:func:`sim.loop.fill_flow`); rows are filled once, in order."""
+        stop = min(int(stop), self._record.n)
+        if self._flow_done < stop:
+            from . import loop
+
+            loop.fill_flow(
+                loop.mujoco_function("mju_quat2Mat"), *self._kp, self._bits, self._record.rows,
+                self._flow_done, stop,
+            )  # fmt: skip
+            self._flow_done = stop
 
     def _advanced(self, n_steps: int, n_clamped: int) -> None:
         """Book ``n_steps`` steps run by :mod:`sim.loop` (record length, time, clamp count)."""
@@ -799,6 +817,7 @@ class Simulator:
         """The truth fields (NED / FRD) of the steps ``start, ..., stop - 1`` (default: every step
         recorded) and their times ``t``. Cheap for a short tail (the environment feeds its sensors
         with it every step)."""
+        self._complete_flow(self._record.n if stop is None else stop)
         return truth_from_record(self._record, start, self.dt, self.vehicle.rho, stop)
 
     def truth_stream(self) -> Stream:

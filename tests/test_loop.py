@@ -53,6 +53,8 @@ def test_advance_is_step_bit_for_bit(config):
     ta, tb = a.truth_arrays(), b.truth_arrays()
     assert 0 < ta["on_ground"].sum() < len(cmds), "the run must cover floor and flight"
     assert ta["height"].max() > 0.5
+    # the loop fills the induced flow in after the steps (sim.loop.fill_flow): it must be there
+    assert np.abs(tb["induced_flow"]).max() > 0.5 and np.abs(tb["baro_pressure_disturbance"]).max() > 0.0
     if config.vehicle.wind.mode != "off":
         assert np.abs(ta["wind"]).max() > 0.5
     for k in ta:
