@@ -6,64 +6,45 @@
   Butterworth low-pass), ``scipy.signal.sosfilt``'s structure.
 
 Each takes and returns its state, so a signal filtered in pieces gives exactly the numbers of the
-whole signal filtered at once. They are compiled with numba when it is installed: the per-call
-overhead then stays small for the one-sample chunks of the in-loop (streaming) sensor models.
-Without numba, scipy's ``lfilter`` / ``sosfilt`` do the same job.
+whole signal filtered at once. They are compiled with numba, so the per-call overhead stays small
+for the one-sample chunks of the in-loop (streaming) sensor models.
 """
 
 from __future__ import annotations
 
 import numpy as np
-
-try:
-    from numba import njit
-
-    _HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - numba is installed on the project's machines
-    _HAVE_NUMBA = False
+from numba import njit
 
 
-if _HAVE_NUMBA:
-
-    @njit(cache=True, nogil=True)
-    def _iir1_kernel(x, b0, b1, a, x_prev, y_prev, y):  # pragma: no cover - compiled
-        n, m = x.shape
-        for k in range(n):  # row-major: contiguous in memory
-            for j in range(m):
-                xk = x[k, j]
-                yk = b0[j] * xk + b1[j] * x_prev[j] + a[j] * y_prev[j]
-                y[k, j] = yk
-                x_prev[j] = xk
-                y_prev[j] = yk
-
-    @njit(cache=True, nogil=True)
-    def sos_step(sos, z, j, v):  # pragma: no cover - compiled
-        """One sample ``v`` of column ``j`` through the cascade (state ``z`` updated in place)."""
-        for s in range(sos.shape[0]):
-            out = sos[s, 0] * v + z[s, 0, j]
-            z[s, 0, j] = sos[s, 1] * v - sos[s, 4] * out + z[s, 1, j]
-            z[s, 1, j] = sos[s, 2] * v - sos[s, 5] * out
-            v = out
-        return v
-
-    @njit(cache=True, nogil=True)
-    def _sos_kernel(x, sos, z, y):  # pragma: no cover - compiled
-        n, m = x.shape
-        for k in range(n):
-            for j in range(m):
-                y[k, j] = sos_step(sos, z, j, x[k, j])
+@njit(cache=True, nogil=True)
+def _iir1_kernel(x, b0, b1, a, x_prev, y_prev, y):  # pragma: no cover - compiled
+    n, m = x.shape
+    for k in range(n):  # row-major: contiguous in memory
+        for j in range(m):
+            xk = x[k, j]
+            yk = b0[j] * xk + b1[j] * x_prev[j] + a[j] * y_prev[j]
+            y[k, j] = yk
+            x_prev[j] = xk
+            y_prev[j] = yk
 
 
-if not _HAVE_NUMBA:  # pragma: no cover
+@njit(cache=True, nogil=True)
+def sos_step(sos, z, j, v):  # pragma: no cover - compiled
+    """One sample ``v`` of column ``j`` through the cascade (state ``z`` updated in place)."""
+    for s in range(sos.shape[0]):
+        out = sos[s, 0] * v + z[s, 0, j]
+        z[s, 0, j] = sos[s, 1] * v - sos[s, 4] * out + z[s, 1, j]
+        z[s, 1, j] = sos[s, 2] * v - sos[s, 5] * out
+        v = out
+    return v
 
-    def sos_step(sos, z, j, v):
-        """One sample ``v`` of column ``j`` through the cascade (state ``z`` updated in place)."""
-        for s in range(sos.shape[0]):
-            out = sos[s, 0] * v + z[s, 0, j]
-            z[s, 0, j] = sos[s, 1] * v - sos[s, 4] * out + z[s, 1, j]
-            z[s, 1, j] = sos[s, 2] * v - sos[s, 5] * out
-            v = out
-        return v
+
+@njit(cache=True, nogil=True)
+def _sos_kernel(x, sos, z, y):  # pragma: no cover - compiled
+    n, m = x.shape
+    for k in range(n):
+        for j in range(m):
+            y[k, j] = sos_step(sos, z, j, x[k, j])
 
 
 def iir1(
@@ -76,31 +57,18 @@ def iir1(
     b1 = np.broadcast_to(np.asarray(b1, dtype=np.float64), (m,)).copy()
     a = np.broadcast_to(np.asarray(a, dtype=np.float64), (m,)).copy()
     x_prev, y_prev = state[0].copy(), state[1].copy()
-    if _HAVE_NUMBA:
-        y = np.empty(x.shape)
-        _iir1_kernel(x, b0, b1, a, x_prev, y_prev, y)
-        return y, (x_prev, y_prev)
-    from scipy.signal import lfilter  # pragma: no cover
-
-    y = np.empty_like(x)  # pragma: no cover
-    for j in range(m):  # pragma: no cover
-        zi = np.array([b1[j] * x_prev[j] + a[j] * y_prev[j]])
-        y[:, j], _ = lfilter([b0[j], b1[j]], [1.0, -a[j]], x[:, j], zi=zi)
-    return y, (x[-1].copy(), y[-1].copy())  # pragma: no cover
+    y = np.empty(x.shape)
+    _iir1_kernel(x, b0, b1, a, x_prev, y_prev, y)
+    return y, (x_prev, y_prev)
 
 
 def sos_filter(x: np.ndarray, sos: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Biquad cascade ``sos`` (s, 6) over the columns of ``x`` (n, m); state ``z`` (s, 2, m)."""
     x = np.asarray(x, dtype=np.float64)  # any strides: the kernel reads rows in place
     z = np.array(z, dtype=np.float64)  # a copy: the caller's state is left alone
-    if _HAVE_NUMBA:
-        y = np.empty(x.shape)
-        _sos_kernel(x, np.ascontiguousarray(sos, dtype=np.float64), z, y)
-        return y, z
-    from scipy.signal import sosfilt  # pragma: no cover
-
-    y, z = sosfilt(sos, x, axis=0, zi=z)  # pragma: no cover
-    return y, z  # pragma: no cover
+    y = np.empty(x.shape)
+    _sos_kernel(x, np.ascontiguousarray(sos, dtype=np.float64), z, y)
+    return y, z
 
 
 def sos_steady_state(sos: np.ndarray, x0: np.ndarray) -> np.ndarray:

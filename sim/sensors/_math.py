@@ -3,7 +3,7 @@
 Every function works on arrays with a leading batch axis and uses component-wise arithmetic only
 (no matrix products, no reductions over the batch axis), so that a batch of one sample gives
 bit-identical numbers to the same sample inside a long batch. The (n, 3) / (n, 4) cases run as
-compiled loops over the rows (numba, when installed) with the same operations in the same order
+compiled loops over the rows (numba) with the same operations in the same order
 as the numpy expressions of the general case. That is what makes the bulk
 (whole-flight) and the streaming (in-loop) forms of each sensor agree exactly.
 
@@ -16,18 +16,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit as _njit
 
-try:  # numba is optional: the same code runs in plain Python (slowly)
-    from numba import njit as _njit
 
-    def jit(fn):
-        """``numba.njit(cache=True, nogil=True)`` when numba is installed, else ``fn`` itself."""
-        return _njit(cache=True, nogil=True)(fn)
-
-except ImportError:  # pragma: no cover - numba is installed on the project's machines
-
-    def jit(fn):
-        return fn
+def jit(fn):
+    """``numba.njit(cache=True, nogil=True)``: the sensor models' compiled kernels."""
+    return _njit(cache=True, nogil=True)(fn)
 
 
 @jit

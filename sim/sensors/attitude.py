@@ -37,18 +37,8 @@ import numpy as np
 from flightlog import FieldSpec, Stream
 from flightlog.errors import ValidationError
 
+from ._math import jit as _jit
 from .base import SensorChunk, params_check
-
-try:  # numba is optional: the same code runs in plain Python
-    from numba import njit as _njit
-
-    def _jit(fn):
-        return _njit(cache=True, nogil=True)(fn)
-
-except ImportError:  # pragma: no cover - numba is installed on the project's machines
-
-    def _jit(fn):
-        return fn
 
 
 @dataclass(frozen=True)
