@@ -148,7 +148,7 @@ class QuadrotorEnv(gym.Env):
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        s_sim, s_sens, s_est = (int(x) for x in self.np_random.integers(0, 2**31 - 1, size=3))
+        s_sim, s_sens, s_est = sub_seeds(self.np_random)
         on_ground = self.action_mode == "position"
         x0, y0 = self.start_ned
         if on_ground:
@@ -405,6 +405,12 @@ class QuadrotorEnv(gym.Env):
             "rotor_speed": self.sim.rotor_speed.copy(),
             "fc_mode": int(self.controller.mode),
         }
+
+
+def sub_seeds(rng: np.random.Generator) -> tuple[int, int, int]:
+    """The simulator, sensor and estimator seeds an episode draws from its random generator."""
+    s_sim, s_sens, s_est = (int(x) for x in rng.integers(0, 2**31 - 1, size=3))
+    return s_sim, s_sens, s_est
 
 
 def _setpoint_rows(sp: Setpoint) -> np.ndarray:

@@ -186,9 +186,9 @@ def flight_seeds(seed: int) -> tuple[int, int, int]:
     (``QuadrotorEnv.reset(seed=...)``), so a batch flies a flight with the seeds :func:`fly` uses."""
     from gymnasium.utils import seeding
 
-    rng, _ = seeding.np_random(int(seed))
-    s_sim, s_sens, s_est = (int(x) for x in rng.integers(0, 2**31 - 1, size=3))
-    return s_sim, s_sens, s_est
+    from .env import sub_seeds
+
+    return sub_seeds(seeding.np_random(int(seed))[0])
 
 
 def fly_batch(
