@@ -248,36 +248,10 @@ class BatchSimulator:
             t_end = (self._step_index + n_steps) * self.dt
             if t_end > self._wind_t[-1]:
                 self._make_wind(max(2.0 * self._wind_t[-1] + 1.0, t_end + 1.0))
-        cfuncs = (
-            loop.mujoco_function("mj_step"),
-            loop.mujoco_function("mju_quat2Mat"),
-            self.model._address,  # noqa: SLF001 - MuJoCo's documented raw pointers
-            self.data._address,  # noqa: SLF001
-        )
-        body = (
-            *self._kp,
-            self._bits & ~kernel_mod.WITH_FLOW,  # filled in when the truth is read (Simulator)
-            self.dt,
-            self._qpos,
-            self._qvel,
-            self._qacc,
-            self._xfrc,
-            self._rot,
-            self._vstate,
-            self._cmd,
-            self._wind,
-            self._ext,
-            bool(self._wind_on),
-            self._wind_t,
-            self._wind_series,
-            self.origin,
-            self._feet_flu,
-            self._foot_radius,
-            self._rows,
-            self._n_rec * n,
-            kernel_mod.n_columns(self._n_anem),
-        )
-        return cfuncs, body
+        return loop.physics_args(
+            self, self._qpos, self._qvel, self._qacc, self._xfrc, self._wind_t, self._wind_series,
+            self.origin, self._rows, self._n_rec * n, kernel_mod.n_columns(self._n_anem),
+        )  # fmt: skip
 
     def _advanced(self, n_steps: int, n_clamped: int) -> None:
         self._n_rec += n_steps
@@ -291,10 +265,7 @@ class BatchSimulator:
         if self._flow_done < self._n_rec:
             from . import loop
 
-            loop.fill_flow(
-                loop.mujoco_function("mju_quat2Mat"), *self._kp, self._bits, self._rows,
-                self._flow_done * self.n, self._n_rec * self.n,
-            )  # fmt: skip
+            loop.fill_flow_rows(self, self._rows, self._flow_done * self.n, self._n_rec * self.n)
             self._flow_done = self._n_rec
         n = self._n_rec if n_steps is None else min(int(n_steps), self._n_rec)
         rows = self._rows[i : self._n_rec * self.n : self.n]

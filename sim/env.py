@@ -332,12 +332,11 @@ class QuadrotorEnv(gym.Env):
         errors = self.inputs.errors(n)[None]
         modes = np.empty((1, n), dtype=np.int32)
         ctl, est = self.controller, self.inputs
-        cfuncs, body = sim.loop_physics(n)
-        r = loop.run_controlled(
-            *cfuncs, sim._step_index, n, *body,  # noqa: SLF001 - the simulator's own loop arguments
-            ctl.blob, ctl.state[None], est.state[None], est.delay, est.hold, errors,
-            table[None], t0, dt_sp, events, self._flags, modes,
+        control = (
+            ctl.blob, ctl.state[None], est.state[None], est.delay, est.hold, errors, table[None], t0,
+            dt_sp, events, self._flags, modes,
         )  # fmt: skip
+        r = loop.run_controlled(sim.loop_physics(n), sim._step_index, n, control)  # noqa: SLF001
         if r < 0:
             raise FloatingPointError(
                 f"controller produced a non-finite command at t = {t - (r + 1) * sim.dt:.3f} s"

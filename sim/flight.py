@@ -251,11 +251,11 @@ def fly_batch(
     while k < n_max:
         m = min(chunk, n_max - k)
         errors = np.stack([c.errors(m) for c in inputs])
-        cfuncs, body = batch.loop_physics(m)
-        r = loop.run_controlled(
-            *cfuncs, k, m, *body, cblob, cstate, est_state, inputs[0].delay, inputs[0].hold, errors,
-            tables, 0.0, 1.0 / SETPOINT_HZ, events, flags, modes[:, k : k + m],
+        control = (
+            cblob, cstate, est_state, inputs[0].delay, inputs[0].hold, errors, tables, 0.0,
+            1.0 / SETPOINT_HZ, events, flags, modes[:, k : k + m],
         )  # fmt: skip
+        r = loop.run_controlled(batch.loop_physics(m), k, m, control)
         if r < 0:
             raise FloatingPointError(f"fly_batch: non-finite command at step {k - r - 1}")
         batch._advanced(m, r)  # noqa: SLF001 - the batch's own loop booking

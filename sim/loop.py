@@ -53,7 +53,10 @@ from .estimates import estimate_core
 __all__ = [
     "MODE_FLIGHT",
     "MODE_TAKEOFF",
+    "fill_flow",
+    "fill_flow_rows",
     "mujoco_function",
+    "physics_args",
     "run_commands",
     "run_controlled",
 ]
@@ -207,63 +210,6 @@ def fill_flow(fn_q2m, blob, offsets, bits, rows, start, stop):  # pragma: no cov
 
 
 @njit(cache=True, nogil=True)
-def run_commands(
-    fn_step,
-    fn_q2m,
-    m_addr,
-    d_addr,
-    k0,
-    commands,
-    blob,
-    offsets,
-    bits,
-    dt,
-    qpos,
-    qvel,
-    qacc,
-    xfrc,
-    rot,
-    vstate,
-    cmd,
-    wind,
-    ext,
-    wind_on,
-    wind_t,
-    wind_series,
-    origin,
-    feet,
-    foot_radius,
-    rec,
-    row0,
-    c_qacc,
-):  # pragma: no cover - compiled
-    """Step ``commands.shape[0]`` physics steps with given ESC commands (n_steps, N, 4).
-
-    Step ``k`` is at time ``(k0 + k) dt`` and records rows ``row0 + k N + i``. Returns the number
-    of clamped rotor samples, or ``-(k + 1)`` when step ``k`` had a non-finite command (nothing of
-    that step is applied).
-    """
-    n = qpos.shape[0]
-    qrel = np.empty((n, 7))
-    parts = kernel_mod.unpack(blob, offsets)
-    work = np.empty(kernel_mod.work_size(offsets[offsets.shape[0] - 1]))
-    total = 0
-    for k in range(commands.shape[0]):
-        for i in range(n):
-            for m in range(4):
-                cmd[i, m] = commands[k, i, m]
-        r = _physics_step(
-            fn_step, fn_q2m, m_addr, d_addr, (k0 + k) * dt, parts, work, bits, dt,
-            qpos, qvel, qacc, xfrc, rot, vstate, cmd, wind, ext, wind_on, wind_t, wind_series,
-            origin, feet, foot_radius, rec, row0 + k * n, c_qacc, qrel,
-        )  # fmt: skip
-        if r < 0:
-            return -(k + 1)
-        total += r
-    return total
-
-
-@njit(cache=True, nogil=True)
 def _truth_frd(qpos, qvel, i, origin, out):  # pragma: no cover - compiled
     """Position, velocity (NED), q (FRD -> NED, w >= 0) and body rates (FRD) of vehicle ``i``
     into ``out`` (13,): the frame changes of ``Simulator.position_ned`` ... in closed form."""
@@ -286,94 +232,58 @@ def _truth_frd(qpos, qvel, i, origin, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def run_controlled(
-    fn_step,
-    fn_q2m,
-    m_addr,
-    d_addr,
-    k0,
-    n_steps,
-    blob,
-    offsets,
-    bits,
-    dt,
-    qpos,
-    qvel,
-    qacc,
-    xfrc,
-    rot,
-    vstate,
-    cmd,
-    wind,
-    ext,
-    wind_on,
-    wind_t,
-    wind_series,
-    origin,
-    feet,
-    foot_radius,
-    rec,
-    row0,
-    c_qacc,
-    ctl_blob,
-    ctl_state,
-    est_state,
-    est_delay,
-    est_hold,
-    errors,
-    sp_table,
-    sp_t0,
-    sp_dt,
-    events,
-    flags,
-    modes,
-):  # pragma: no cover - compiled
-    """``n_steps`` physics steps flown by the controller of each vehicle (module docstring).
-
-    Per vehicle ``i``: ``ctl_state[i]`` its controller state (:mod:`sim.control.core`),
-    ``est_state[i]`` its estimator state and ``errors[i, k]`` the estimate errors of step ``k``
-    (:mod:`sim.estimates`); ``sp_table[i, j]`` the setpoint from time ``sp_t0 + j sp_dt`` (the
-    last row is held); ``events[i]`` the times ``[arm, takeoff, land]`` and the takeoff height
-    ``target_z`` (NED, NaN for the controller's default); ``flags[i]`` ``[armed, took off, last
-    mode]`` (kept between calls). ``modes[i, k]`` receives the mode of each step. Returns the
-    clamped-rotor count, or ``-(k + 1)`` when step ``k`` produced a non-finite command.
-    """
+def _run(physics, k0, n_steps, commands, control, controlled):  # pragma: no cover - compiled
+    """The loop of :func:`run_commands` (``controlled`` false: the ``commands`` are applied) and
+    of :func:`run_controlled` (``controlled`` true: the ``control`` of each vehicle flies it)."""
+    (
+        fn_step, fn_q2m, m_addr, d_addr, blob, offsets, bits, dt, qpos, qvel, qacc, xfrc, rot,
+        vstate, cmd, wind, ext, wind_on, wind_t, wind_series, origin, feet, foot_radius, rec, row0,
+        c_qacc,
+    ) = physics  # fmt: skip
     n = qpos.shape[0]
-    truth = np.empty(13)
-    est = np.empty(13)
-    c4 = np.empty(4)
     qrel = np.empty((n, 7))
     parts = kernel_mod.unpack(blob, offsets)
     work = np.empty(kernel_mod.work_size(offsets[offsets.shape[0] - 1]))
-    n_sp = sp_table.shape[1]
+    truth = np.empty(13)
+    est = np.empty(13)
+    c4 = np.empty(4)
+    (
+        ctl_blob, ctl_state, est_state, est_delay, est_hold, errors, sp_table, sp_t0, sp_dt, events,
+        flags, modes,
+    ) = control  # fmt: skip
     total = 0
     for k in range(n_steps):
         t = (k0 + k) * dt
-        j = int(math.floor((t - sp_t0) / sp_dt + 1e-9))
-        j = min(max(j, 0), n_sp - 1)
-        for i in range(n):
-            _truth_frd(qpos, qvel, i, origin, truth)
-            estimate_core(
-                est_state[i], est_delay, est_hold, truth[0:3], truth[3:6], truth[6:10], truth[10:13],
-                errors[i, k], est,
-            )  # fmt: skip
-            ev = events[i]
-            if flags[i, 0] == 0.0 and t >= ev[0] - 1e-9:
-                request(ctl_blob, ctl_state[i], REQ_ARM, math.nan)
-                flags[i, 0] = 1.0
-            if flags[i, 0] != 0.0 and flags[i, 1] == 0.0 and t >= ev[1] - 1e-9:
-                request(ctl_blob, ctl_state[i], REQ_TAKEOFF, ev[3])
-                flags[i, 1] = 1.0
-            last = int(flags[i, 2])
-            if t >= ev[2] - 1e-9 and (last == MODE_FLIGHT or last == MODE_TAKEOFF):
-                request(ctl_blob, ctl_state[i], REQ_LAND, math.nan)
-            mode = controller_step(
-                ctl_blob, ctl_state[i], est[0:3], est[3:6], est[6:10], est[10:13], sp_table[i, j], c4
-            )
-            flags[i, 2] = mode
-            modes[i, k] = mode
-            for m in range(4):
-                cmd[i, m] = c4[m]
+        if not controlled:
+            for i in range(n):
+                for m in range(4):
+                    cmd[i, m] = commands[k, i, m]
+        else:
+            j = int(math.floor((t - sp_t0) / sp_dt + 1e-9))
+            j = min(max(j, 0), sp_table.shape[1] - 1)
+            for i in range(n):
+                _truth_frd(qpos, qvel, i, origin, truth)
+                estimate_core(
+                    est_state[i], est_delay, est_hold, truth[0:3], truth[3:6], truth[6:10],
+                    truth[10:13], errors[i, k], est,
+                )  # fmt: skip
+                ev = events[i]
+                if flags[i, 0] == 0.0 and t >= ev[0] - 1e-9:
+                    request(ctl_blob, ctl_state[i], REQ_ARM, math.nan)
+                    flags[i, 0] = 1.0
+                if flags[i, 0] != 0.0 and flags[i, 1] == 0.0 and t >= ev[1] - 1e-9:
+                    request(ctl_blob, ctl_state[i], REQ_TAKEOFF, ev[3])
+                    flags[i, 1] = 1.0
+                last = int(flags[i, 2])
+                if t >= ev[2] - 1e-9 and (last == MODE_FLIGHT or last == MODE_TAKEOFF):
+                    request(ctl_blob, ctl_state[i], REQ_LAND, math.nan)
+                mode = controller_step(
+                    ctl_blob, ctl_state[i], est[0:3], est[3:6], est[6:10], est[10:13], sp_table[i, j], c4
+                )
+                flags[i, 2] = mode
+                modes[i, k] = mode
+                for m in range(4):
+                    cmd[i, m] = c4[m]
         r = _physics_step(
             fn_step, fn_q2m, m_addr, d_addr, t, parts, work, bits, dt,
             qpos, qvel, qacc, xfrc, rot, vstate, cmd, wind, ext, wind_on, wind_t, wind_series,
@@ -383,3 +293,73 @@ def run_controlled(
             return -(k + 1)
         total += r
     return total
+
+
+@njit(cache=True, nogil=True)
+def run_commands(physics, k0, commands):  # pragma: no cover - compiled
+    """Step ``commands.shape[0]`` physics steps with given ESC commands (n_steps, N, 4).
+
+    ``physics`` is the tuple of :meth:`sim.simulator.Simulator.loop_physics` (or of a batch).
+    Step ``k`` is at time ``(k0 + k) dt`` and records rows ``row0 + k N + i``. Returns the number
+    of clamped rotor samples, or ``-(k + 1)`` when step ``k`` had a non-finite command (nothing of
+    that step is applied).
+    """
+    no_control = (
+        np.zeros(1), np.zeros((1, 1)), np.zeros((1, 1)), 0, 1, np.zeros((1, 1, 1)),
+        np.zeros((1, 1, 1)), 0.0, 1.0, np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1), np.int32),
+    )  # fmt: skip
+    return _run(physics, k0, commands.shape[0], commands, no_control, False)
+
+
+@njit(cache=True, nogil=True)
+def run_controlled(physics, k0, n_steps, control):  # pragma: no cover - compiled
+    """``n_steps`` physics steps flown by the controller of each vehicle (module docstring).
+
+    ``control`` is ``(ctl_blob, ctl_state, est_state, est_delay, est_hold, errors, sp_table,
+    sp_t0, sp_dt, events, flags, modes)``; per vehicle ``i``: ``ctl_state[i]`` its controller
+    state (:mod:`sim.control.core`), ``est_state[i]`` its estimator state and ``errors[i, k]`` the
+    estimate errors of step ``k`` (:mod:`sim.estimates`); ``sp_table[i, j]`` the setpoint from
+    time ``sp_t0 + j sp_dt`` (the last row is held); ``events[i]`` the times ``[arm, takeoff,
+    land]`` and the takeoff height ``target_z`` (NED, NaN for the controller's default);
+    ``flags[i]`` ``[armed, took off, last mode]`` (kept between calls). ``modes[i, k]`` receives
+    the mode of each step. Returns the clamped-rotor count, or ``-(k + 1)`` when step ``k``
+    produced a non-finite command.
+    """
+    return _run(physics, k0, n_steps, np.zeros((0, 1, 4)), control, True)
+
+
+def physics_args(sim, qpos, qvel, qacc, xfrc, wind_t, wind_series, origin, rows, row0, c_qacc) -> tuple:
+    """The ``physics`` tuple of the loops for a simulator or a batch ``sim`` (its model, data,
+    packed kernel parameters, work arrays and feet) and the given state views and record."""
+    return (
+        mujoco_function("mj_step"),
+        mujoco_function("mju_quat2Mat"),
+        sim.model._address,  # noqa: SLF001 - MuJoCo's documented raw pointers
+        sim.data._address,  # noqa: SLF001
+        *sim._kp,  # noqa: SLF001 - the simulator's own state, shared with the loop
+        sim._bits & ~kernel_mod.WITH_FLOW,  # noqa: SLF001 - the flow is filled in later
+        sim.dt,
+        qpos,
+        qvel,
+        qacc,
+        xfrc,
+        sim._rot,  # noqa: SLF001
+        sim._vstate,  # noqa: SLF001
+        sim._cmd,  # noqa: SLF001
+        sim._wind,  # noqa: SLF001
+        sim._ext,  # noqa: SLF001
+        bool(sim._wind_on),  # noqa: SLF001
+        wind_t,
+        wind_series,
+        origin,
+        sim._feet_flu,  # noqa: SLF001
+        sim._foot_radius,  # noqa: SLF001
+        rows,
+        row0,
+        c_qacc,
+    )
+
+
+def fill_flow_rows(sim, rows: np.ndarray, start: int, stop: int) -> None:
+    """:func:`fill_flow` for the record ``rows`` of ``sim`` (a simulator or a batch)."""
+    fill_flow(mujoco_function("mju_quat2Mat"), *sim._kp, sim._bits, rows, start, stop)  # noqa: SLF001

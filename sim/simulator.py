@@ -690,10 +690,8 @@ class Simulator:
         self._step_index += 1
 
     def loop_physics(self, n_steps: int) -> tuple:
-        """The physics arguments of :mod:`sim.loop` for the next ``n_steps`` steps, in its order:
-        ``(fn_step, fn_q2m, m_addr, d_addr)``, then ``(blob, offsets, bits, dt, qpos, qvel, qacc,
-        xfrc, rot, vstate, cmd, wind, ext, wind_on, wind_t, wind_series, origin, feet,
-        foot_radius, rec, row0, c_qacc)``. Reserves the record and the wind for those steps;
+        """The ``physics`` tuple of :mod:`sim.loop` for the next ``n_steps`` steps
+        (:func:`sim.loop.physics_args`). Reserves the record and the wind for those steps;
         :meth:`_advanced` books them afterwards. The rotor table solver is required."""
         from . import loop
 
@@ -712,37 +710,10 @@ class Simulator:
             wind_t, wind_series = self._wind_t, self._wind_series[None]
         else:
             wind_t, wind_series = _NO_WIND_T, _NO_WIND_SERIES
-        d, m = self.data, self.model
-        cfuncs = (
-            loop.mujoco_function("mj_step"),
-            loop.mujoco_function("mju_quat2Mat"),
-            m._address,  # noqa: SLF001 - MuJoCo's documented raw pointers
-            d._address,  # noqa: SLF001
-        )
-        body = (
-            *self._kp,
-            self._bits & ~kernel_mod.WITH_FLOW,  # the flow is filled in when the truth is read
-            self.dt,
-            self._qpos_rows,
-            self._qvel_rows,
-            self._qacc[None, :],
-            self._xfrc_rows,
-            self._rot,
-            self._vstate,
-            self._cmd,
-            self._wind,
-            self._ext,
-            bool(self._wind_on),
-            wind_t,
-            wind_series,
-            _ORIGIN_1,
-            self._feet_flu,
-            self._foot_radius,
-            rec.rows,
-            rec.n,
-            rec.c_qacc,
-        )
-        return cfuncs, body
+        return loop.physics_args(
+            self, self._qpos_rows, self._qvel_rows, self._qacc[None, :], self._xfrc_rows, wind_t,
+            wind_series, _ORIGIN_1, rec.rows, rec.n, rec.c_qacc,
+        )  # fmt: skip
 
     def _complete_flow(self, stop: int) -> None:
         """Fill in the induced flow of the rows the compiled loop left without it, up to ``stop``
@@ -751,10 +722,7 @@ class Simulator:
         if self._flow_done < stop:
             from . import loop
 
-            loop.fill_flow(
-                loop.mujoco_function("mju_quat2Mat"), *self._kp, self._bits, self._record.rows,
-                self._flow_done, stop,
-            )  # fmt: skip
+            loop.fill_flow_rows(self, self._record.rows, self._flow_done, stop)
             self._flow_done = stop
 
     def _advanced(self, n_steps: int, n_clamped: int) -> None:
@@ -781,8 +749,7 @@ class Simulator:
         if cmd.ndim != 2 or cmd.shape[1] != 4:
             raise ValidationError(f"Simulator.advance: commands must be (n, 4), got shape {cmd.shape}")
         n = cmd.shape[0]
-        cfuncs, body = self.loop_physics(n)
-        r = loop.run_commands(*cfuncs, self._step_index, cmd[:, None, :], *body)
+        r = loop.run_commands(self.loop_physics(n), self._step_index, cmd[:, None, :])
         if r < 0:
             k = -r - 1
             self._advanced(k, 0)

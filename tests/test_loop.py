@@ -84,8 +84,8 @@ def test_mujoco_functions_are_found():
 
 
 def _run_batch(batch: BatchSimulator, commands: np.ndarray) -> None:
-    cfuncs, body = batch.loop_physics(commands.shape[0])
-    r = loop.run_commands(*cfuncs, batch._step_index, np.ascontiguousarray(commands), *body)
+    physics = batch.loop_physics(commands.shape[0])
+    r = loop.run_commands(physics, batch._step_index, np.ascontiguousarray(commands))
     assert r >= 0
     batch._advanced(commands.shape[0], r)
 
