@@ -174,9 +174,8 @@ class QuadrotorEnv(gym.Env):
             self._ctl_params, step_hz=self.config.physics_rate_hz, hover_thrust=self._hover
         )
         self.rates = RateController(self._ctl_params.rate, self.config.physics_rate_hz)
-        self._armed = self._took_off = False
         self._modes: list[np.ndarray] = []
-        #: compiled loop: [armed, took off, last mode] (sim.loop.run_controlled)
+        #: position mode: [armed, took off, last mode] (both paths; sim.loop.run_controlled)
         self._flags = np.zeros((1, 3))
         self.steps = 0
         return self._observation(), self._info()
@@ -299,13 +298,14 @@ class QuadrotorEnv(gym.Env):
             return np.clip(command_from_thrust(u, self._ctl_params.mixer.thr_mdl_fac), 0.0, 1.0)
         t = sim.time
         ctl = self.controller
-        if not self._armed and t >= self.arm_at - 1e-9:
+        flags = self._flags[0]
+        if not flags[0] and t >= self.arm_at - 1e-9:
             ctl.arm()
-            self._armed = True
-        if self._armed and not self._took_off and t >= self.takeoff_at - 1e-9:
+            flags[0] = 1.0
+        if flags[0] and not flags[1] and t >= self.takeoff_at - 1e-9:
             z = self.takeoff_target_z if self.takeoff_target_z is not None else -self.hover_height
             ctl.takeoff(target_z=float(z))
-            self._took_off = True
+            flags[1] = 1.0
         if (a[4] > 0.5 or t >= self.land_at - 1e-9) and ctl.mode in (FlightMode.FLIGHT, FlightMode.TAKEOFF):
             ctl.land()
         sp = (
@@ -342,7 +342,6 @@ class QuadrotorEnv(gym.Env):
                 f"controller produced a non-finite command at t = {t - (r + 1) * sim.dt:.3f} s"
             )
         sim._advanced(n, r)  # noqa: SLF001
-        self._armed, self._took_off = bool(self._flags[0, 0]), bool(self._flags[0, 1])
         self._modes.append(modes[0])
 
     def set_setpoint_table(self, t0: float, dt: float, table: np.ndarray | None) -> None:

@@ -220,3 +220,19 @@ def test_fly_produces_the_bulk_sensor_streams_while_flying():
         np.testing.assert_array_equal(f[name].t, stream.t, err_msg=name)
         for key, values in stream.fields.items():
             np.testing.assert_array_equal(f[name][key], values, err_msg=f"{name}.{key}")
+
+
+def test_setpoint_table_and_batch_inputs_are_checked():
+    from sim.env import QuadrotorEnv
+    from sim.flight import fly_batch
+    from sim.pilots import FlightScript, Hover
+
+    env = QuadrotorEnv(action_mode="position", stream_sensors=False)
+    with pytest.raises(ValueError, match=r"\(n, 11\)"):
+        env.set_setpoint_table(0.0, 0.01, np.zeros((5, 10)))
+    with pytest.raises(ValueError, match="dt > 0"):
+        env.set_setpoint_table(0.0, 0.0, np.zeros((5, 11)))
+    with pytest.raises(ValueError, match="no scripts"):
+        fly_batch([])
+    with pytest.raises(ValueError, match="2 seeds"):
+        fly_batch([FlightScript(Hover(duration=1.0))], seeds=[1, 2])
