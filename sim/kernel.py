@@ -424,26 +424,21 @@ def step_parts(
 ):  # pragma: no cover - compiled
     """:func:`step_dynamics` on unpacked parameters (:func:`unpack`) with a caller's scratch array
     ``work`` (:func:`work_size`): a loop over many steps unpacks and allocates once."""
-    (
-        scalars,
-        motor,
-        battery,
-        battery_soc,
-        battery_volt,
-        ground,
-        drag,
-        flow,
-        anem_pos,
-        rotor_pos,
-        flow_geo,
-        s_nodes,
-        mu_nodes,
-        boundary,
-        coeffs,
-        limits,
-        h_static,
-        table_scalars,
-    ) = parts
+    scalars = parts[P_SCALARS]
+    motor = parts[P_MOTOR]
+    battery = parts[P_BATTERY]
+    battery_soc = parts[P_BATTERY_SOC]
+    battery_volt = parts[P_BATTERY_VOLT]
+    ground = parts[P_GROUND]
+    drag = parts[P_DRAG]
+    anem_pos = parts[P_ANEM]
+    s_nodes = parts[P_S_NODES]
+    mu_nodes = parts[P_MU_NODES]
+    boundary = parts[P_BOUNDARY]
+    coeffs = parts[P_COEFFS]
+    limits = parts[P_LIMITS]
+    h_static = parts[P_H_STATIC]
+    table_scalars = parts[P_TABLE_SCALARS]
     n_anem = anem_pos.shape[0]
     radius = table_scalars[0]
     thrust_static = table_scalars[1]
