@@ -23,9 +23,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from scipy.signal import lfilter
 from scipy.spatial.transform import Rotation
+
+from .jit import core
 
 
 @dataclass(frozen=True)
@@ -62,7 +63,7 @@ def state_width(delay: int) -> int:
     return 4 + 6 * (int(delay) + 1)
 
 
-@njit(cache=True, nogil=True)
+@core
 def estimate_core(est, delay, hold, pos, vel, q, gyro, err, out):  # pragma: no cover - compiled
     """One physics step of the estimate model (module docstring), compiled.
 

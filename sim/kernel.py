@@ -64,6 +64,7 @@ from .effects.motor import (
     motor_step_core,
     reaction_torque_core,
 )
+from .jit import core
 
 __all__ = [
     "ADVANCE",
@@ -375,7 +376,7 @@ def work_size(n_anem):  # pragma: no cover - compiled
     return 69 + 3 * n_anem + 4 * (n_anem + 10)
 
 
-@njit(cache=True, nogil=True)
+@core
 def flow_into_row(
     parts, with_flow, downwash_on, gflow_on, vind, air, height, down, row, flow_out, flow_scratch
 ):  # pragma: no cover - compiled
@@ -418,7 +419,7 @@ def flow_into_row(
         row[C_BARO] = 0.0
 
 
-@njit(cache=True, nogil=True)
+@core
 def step_parts(
     parts, flags, dt, qpos, rot_wb, qvel, vstate, command, wind, external, out, row0, xfrc, work
 ):  # pragma: no cover - compiled

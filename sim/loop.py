@@ -32,11 +32,13 @@ are views of ``MjData``'s arrays; ``xfrc`` (N, 6) the vehicles' rows of ``xfrc_a
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import functools
 import glob
 import math
 import os
+import threading
 
 import numpy as np
 from llvmlite import ir
@@ -49,6 +51,7 @@ from . import kernel as kernel_mod
 from .control.core import REQ_ARM, REQ_LAND, REQ_TAKEOFF, controller_step, request
 from .effects.wind import wind_at_core
 from .estimates import estimate_core
+from .jit import core
 
 __all__ = [
     "MODE_FLIGHT",
@@ -57,6 +60,7 @@ __all__ = [
     "fill_flow_rows",
     "mujoco_function",
     "physics_args",
+    "profiler_timers_off",
     "run_commands",
     "run_controlled",
 ]
@@ -93,6 +97,38 @@ def mujoco_function(name: str) -> int:
     return int(ctypes.cast(fn, ctypes.c_void_p).value)
 
 
+_timer_lock = threading.Lock()
+_timer_users = 0
+_timer_saved: int | None = None
+
+
+@contextlib.contextmanager
+def profiler_timers_off():
+    """MuJoCo's profiler timers off while the block runs (restored after the last user leaves).
+
+    The Python bindings install MuJoCo's ``mjcb_time`` callback, so every ``mj_step`` reads the
+    clock at each of its profiler timers (``mjData.timer``), about 0.7 us per step on this model
+    (measured: 1.81 against 1.11 us per step in the air, 3.60 against 2.85 us on the feet, the
+    same loop with the callback set and cleared). The loops need no profile, so they clear the
+    callback (a pointer in ``libmujoco``) for their run and put it back; MuJoCo's own numbers do
+    not depend on it.
+    """
+    global _timer_users, _timer_saved
+    cb = ctypes.c_void_p.in_dll(_libmujoco(), "mjcb_time")
+    with _timer_lock:
+        if _timer_users == 0:
+            _timer_saved = cb.value
+            cb.value = None
+        _timer_users += 1
+    try:
+        yield
+    finally:
+        with _timer_lock:
+            _timer_users -= 1
+            if _timer_users == 0:
+                cb.value = _timer_saved
+
+
 @intrinsic
 def _call_pp(typingctx, fn, a, b):
     """Call the C function at address ``fn`` as ``void fn(void *a, void *b)`` (addresses as ints)."""
@@ -109,8 +145,12 @@ def _call_pp(typingctx, fn, a, b):
     return sig, codegen
 
 
+#: positions in the ``physics`` tuple (:func:`physics_args`) that :func:`_run` reads itself
+_P_BLOB, _P_OFFSETS, _P_QPOS = 4, 5, 8
+
+
 # ------------------------------------------------------------------ one physics step, N vehicles
-@njit(cache=True, nogil=True)
+@core
 def _physics_step(
     fn_step,
     fn_q2m,
@@ -182,15 +222,18 @@ def fill_flow(fn_q2m, blob, offsets, bits, rows, start, stop):  # pragma: no cov
     attitude; the body matrix from ``mju_quat2Mat`` as in the step). The loops step with the
     flow left out (it feeds nothing back) and the simulator fills it in here when the truth is
     read, possibly in another thread: the same numbers as computing it in the step."""
-    parts = kernel_mod.unpack(blob, offsets)
     n_anem = offsets[offsets.shape[0] - 1]
-    rot = np.empty((3, 3))
-    q = np.empty(4)
-    vind = np.empty(4)
-    air = np.empty(3)
-    down = np.empty(3)
-    flow_out = np.empty((n_anem, 3))
-    scratch = np.empty(4 * (n_anem + 10))
+    _fill_flow_core(
+        fn_q2m, kernel_mod.unpack(blob, offsets), bits, rows, start, stop, np.empty((3, 3)),
+        np.empty(4), np.empty(4), np.empty(3), np.empty(3), np.empty((n_anem, 3)),
+        np.empty(4 * (n_anem + 10)),
+    )  # fmt: skip
+
+
+@core
+def _fill_flow_core(
+    fn_q2m, parts, bits, rows, start, stop, rot, q, vind, air, down, flow_out, scratch
+):  # pragma: no cover - compiled
     with_flow = (bits & kernel_mod.WITH_FLOW) != 0
     downwash_on = (bits & kernel_mod.DOWNWASH) != 0
     gflow_on = (bits & kernel_mod.GROUND_FLOW) != 0
@@ -209,7 +252,7 @@ def fill_flow(fn_q2m, blob, offsets, bits, rows, start, stop):  # pragma: no cov
         )  # fmt: skip
 
 
-@njit(cache=True, nogil=True)
+@core
 def _truth_frd(qpos, qvel, i, origin, out):  # pragma: no cover - compiled
     """Position, velocity (NED), q (FRD -> NED, w >= 0) and body rates (FRD) of vehicle ``i``
     into ``out`` (13,): the frame changes of ``Simulator.position_ned`` ... in closed form."""
@@ -235,18 +278,29 @@ def _truth_frd(qpos, qvel, i, origin, out):  # pragma: no cover - compiled
 def _run(physics, k0, n_steps, commands, control, controlled):  # pragma: no cover - compiled
     """The loop of :func:`run_commands` (``controlled`` false: the ``commands`` are applied) and
     of :func:`run_controlled` (``controlled`` true: the ``control`` of each vehicle flies it)."""
+    blob, offsets, qpos = physics[_P_BLOB], physics[_P_OFFSETS], physics[_P_QPOS]
+    scratch = (
+        np.empty((qpos.shape[0], 7)),
+        np.empty(kernel_mod.work_size(offsets[offsets.shape[0] - 1])),
+        np.empty(13),
+        np.empty(13),
+        np.empty(4),
+    )
+    parts = kernel_mod.unpack(blob, offsets)
+    return _run_core(physics, parts, k0, n_steps, commands, control, controlled, scratch)
+
+
+@core
+def _run_core(physics, parts, k0, n_steps, commands, control, controlled, scratch):  # pragma: no cover
+    """:func:`_run` on the kernel's unpacked ``parts`` and the ``scratch`` arrays it allocated:
+    a core (:mod:`sim.jit`), so the steps pay no reference counting."""
     (
         fn_step, fn_q2m, m_addr, d_addr, blob, offsets, bits, dt, qpos, qvel, qacc, xfrc, rot,
         vstate, cmd, wind, ext, wind_on, wind_t, wind_series, origin, feet, foot_radius, rec, row0,
         c_qacc,
     ) = physics  # fmt: skip
     n = qpos.shape[0]
-    qrel = np.empty((n, 7))
-    parts = kernel_mod.unpack(blob, offsets)
-    work = np.empty(kernel_mod.work_size(offsets[offsets.shape[0] - 1]))
-    truth = np.empty(13)
-    est = np.empty(13)
-    c4 = np.empty(4)
+    qrel, work, truth, est, c4 = scratch
     (
         ctl_blob, ctl_state, est_state, est_delay, est_hold, errors, sp_table, sp_t0, sp_dt, events,
         flags, modes,
@@ -295,8 +349,7 @@ def _run(physics, k0, n_steps, commands, control, controlled):  # pragma: no cov
     return total
 
 
-@njit(cache=True, nogil=True)
-def run_commands(physics, k0, commands):  # pragma: no cover - compiled
+def run_commands(physics, k0, commands) -> int:
     """Step ``commands.shape[0]`` physics steps with given ESC commands (n_steps, N, 4).
 
     ``physics`` is the tuple of :meth:`sim.simulator.Simulator.loop_physics` (or of a batch).
@@ -304,6 +357,12 @@ def run_commands(physics, k0, commands):  # pragma: no cover - compiled
     of clamped rotor samples, or ``-(k + 1)`` when step ``k`` had a non-finite command (nothing of
     that step is applied).
     """
+    with profiler_timers_off():
+        return _run_commands(physics, k0, commands)
+
+
+@njit(cache=True, nogil=True)
+def _run_commands(physics, k0, commands):  # pragma: no cover - compiled
     no_control = (
         np.zeros(1), np.zeros((1, 1)), np.zeros((1, 1)), 0, 1, np.zeros((1, 1, 1)),
         np.zeros((1, 1, 1)), 0.0, 1.0, np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1), np.int32),
@@ -311,8 +370,7 @@ def run_commands(physics, k0, commands):  # pragma: no cover - compiled
     return _run(physics, k0, commands.shape[0], commands, no_control, False)
 
 
-@njit(cache=True, nogil=True)
-def run_controlled(physics, k0, n_steps, control):  # pragma: no cover - compiled
+def run_controlled(physics, k0, n_steps, control) -> int:
     """``n_steps`` physics steps flown by the controller of each vehicle (module docstring).
 
     ``control`` is ``(ctl_blob, ctl_state, est_state, est_delay, est_hold, errors, sp_table,
@@ -325,6 +383,12 @@ def run_controlled(physics, k0, n_steps, control):  # pragma: no cover - compile
     the mode of each step. Returns the clamped-rotor count, or ``-(k + 1)`` when step ``k``
     produced a non-finite command.
     """
+    with profiler_timers_off():
+        return _run_controlled(physics, k0, n_steps, control)
+
+
+@njit(cache=True, nogil=True)
+def _run_controlled(physics, k0, n_steps, control):  # pragma: no cover - compiled
     return _run(physics, k0, n_steps, np.zeros((0, 1, 4)), control, True)
 
 

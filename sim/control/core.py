@@ -44,8 +44,9 @@ setpoints, collective, saturation flags, ESC commands), the request queue (:data
 slots of (kind, value); when full the oldest request is dropped), the :class:`ControllerStatus`
 snapshot (``S_ST_*``) and the sections at ``S_RATE``, ``S_POS``, ``S_LD``, ``S_HTE``.
 
-All cores are ``@njit(cache=True, nogil=True, error_model="numpy")`` (division by zero gives inf /
-NaN as numpy does) and allocate nothing on the per-step path.
+All cores are ``@njit(**CORE_OPTIONS, error_model="numpy")``: compiled without reference counting
+(:mod:`sim.jit`: they allocate nothing and return no array), division by zero gives inf / NaN as
+numpy does.
 """
 
 from __future__ import annotations
@@ -56,6 +57,8 @@ import numpy as np
 from numba import njit
 
 from flightlog.errors import ValidationError
+
+from ..jit import CORE_OPTIONS
 
 __all__ = [
     "MAX_ROTORS",
@@ -87,7 +90,7 @@ M_DISARMED, M_IDLE, M_TAKEOFF, M_FLIGHT, M_LANDING, M_LANDED = 0, 1, 2, 3, 4, 5
 REQ_ARM, REQ_TAKEOFF, REQ_LAND, REQ_DISARM, REQ_TAKEOFF_HEIGHT = 1, 2, 3, 4, 5
 N_REQ_SLOTS = 8
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+_JIT = {**CORE_OPTIONS, "error_model": "numpy"}
 
 
 def _layout(names):

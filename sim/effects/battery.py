@@ -54,10 +54,10 @@ import numbers
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from flightlog.errors import ValidationError
 
+from ..jit import core
 from .registry import register_effect
 
 __all__ = [
@@ -189,14 +189,38 @@ def pack_params(params: BatteryParams) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return out
 
 
-@njit(cache=True, nogil=True)
+@core
 def ocv_core(soc, prm, table_soc, table_volt):  # pragma: no cover - compiled
     """Open-circuit pack voltage (V) at one state of charge (clipped to 0..1)."""
     s = min(max(soc, 0.0), 1.0)
-    return prm[P_CELLS] * np.interp(s, table_soc, table_volt)
+    return prm[P_CELLS] * interp_core(s, table_soc, table_volt)
 
 
-@njit(cache=True, nogil=True)
+@core
+def interp_core(x, xp, fp):  # pragma: no cover - compiled
+    """``np.interp(x, xp, fp)`` for one finite ``x`` and increasing ``xp``, with NumPy's own
+    arithmetic (the same bits): held at the ends, ``fp[j]`` on a node, else
+    ``slope (x - xp[j]) + fp[j]`` with ``slope = (fp[j+1] - fp[j]) / (xp[j+1] - xp[j])``."""
+    n = xp.shape[0]
+    if x <= xp[0]:
+        return fp[0]
+    if x >= xp[n - 1]:
+        return fp[n - 1]
+    lo = 0
+    hi = n - 1
+    while hi - lo > 1:  # xp[lo] <= x < xp[hi]
+        mid = (lo + hi) >> 1
+        if xp[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    if xp[lo] == x:
+        return fp[lo]
+    slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo])
+    return slope * (x - xp[lo]) + fp[lo]
+
+
+@core
 def terminal_voltage_core(soc, current, v_rc, prm, table_soc, table_volt, sag_on):  # pragma: no cover
     """Terminal voltage (V, >= 0) of one pack; the full-charge voltage when ``sag_on`` is False."""
     if not sag_on:
@@ -205,7 +229,7 @@ def terminal_voltage_core(soc, current, v_rc, prm, table_soc, table_volt, sag_on
     return max(v, 0.0)
 
 
-@njit(cache=True, nogil=True)
+@core
 def battery_step_core(soc, v_rc, current, dt, prm):  # pragma: no cover - compiled
     """``(soc, v_rc)`` after ``dt`` s at a constant pack current (exact for the RC branch)."""
     soc_next = min(max(soc - current * dt / (3600.0 * prm[P_CAPACITY]), 0.0), 1.0)
@@ -218,19 +242,19 @@ def battery_step_core(soc, v_rc, current, dt, prm):  # pragma: no cover - compil
     return soc_next, v_rc_next
 
 
-@njit(cache=True, nogil=True)
+@core
 def _ocv_batch(soc, prm, table_soc, table_volt, out):  # pragma: no cover - compiled
     for k in range(out.shape[0]):
         out[k] = ocv_core(soc[k], prm, table_soc, table_volt)
 
 
-@njit(cache=True, nogil=True)
+@core
 def _terminal_batch(soc, current, v_rc, prm, table_soc, table_volt, out):  # pragma: no cover - compiled
     for k in range(out.shape[0]):
         out[k] = terminal_voltage_core(soc[k], current[k], v_rc[k], prm, table_soc, table_volt, True)
 
 
-@njit(cache=True, nogil=True)
+@core
 def _step_batch(soc, v_rc, current, dt, prm, soc_out, v_rc_out):  # pragma: no cover - compiled
     for k in range(soc_out.shape[0]):
         soc_out[k], v_rc_out[k] = battery_step_core(soc[k], v_rc[k], current[k], dt[k], prm)

@@ -34,10 +34,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from flightlog.errors import ValidationError
 
+from ..jit import core
 from .registry import register_effect
 
 __all__ = ["ParasiticDragParams", "parasitic_drag", "terminal_speed"]
@@ -74,7 +74,7 @@ def pack_params(params: ParasiticDragParams) -> np.ndarray:
     return arr
 
 
-@njit(cache=True, nogil=True)
+@core
 def parasitic_drag_core(va, rho, cda, out):  # pragma: no cover - compiled
     """Drag force (3,) of one air velocity ``va`` (3,) into ``out`` (compiled core)."""
     speed = math.sqrt(va[0] * va[0] + va[1] * va[1] + va[2] * va[2])
@@ -82,7 +82,7 @@ def parasitic_drag_core(va, rho, cda, out):  # pragma: no cover - compiled
         out[i] = -0.5 * rho * cda[i] * speed * va[i]
 
 
-@njit(cache=True, nogil=True)
+@core
 def _drag_batch(va, rho, cda, out):  # pragma: no cover - compiled
     for b in range(va.shape[0]):
         parasitic_drag_core(va[b], rho[b], cda, out[b])

@@ -55,10 +55,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from flightlog.errors import ValidationError
 
+from ..jit import core
 from .registry import register_effect
 
 __all__ = ["GroundEffectParams", "thrust_ratio", "rotor_heights", "ground_effect_g"]
@@ -119,7 +119,7 @@ def pack_params(params: GroundEffectParams) -> np.ndarray:
     return arr
 
 
-@njit(cache=True, nogil=True)
+@core
 def ground_g_core(height_over_radius, prm):  # pragma: no cover - compiled
     """The unsaturated image term ``g(z/R)`` at one height (compiled core)."""
     z = max(height_over_radius, _Z_MIN)
@@ -137,7 +137,7 @@ def ground_g_core(height_over_radius, prm):  # pragma: no cover - compiled
     return g
 
 
-@njit(cache=True, nogil=True)
+@core
 def thrust_ratio_core(height_over_radius, prm, on):  # pragma: no cover - compiled
     """``T_IGE / T_OGE`` at one height over radius (compiled core; exactly 1 when off)."""
     if not on:
@@ -150,13 +150,13 @@ def thrust_ratio_core(height_over_radius, prm, on):  # pragma: no cover - compil
     return 1.0 / (1.0 - g)
 
 
-@njit(cache=True, nogil=True)
+@core
 def _g_batch(z, prm, out):  # pragma: no cover - compiled
     for k in range(z.shape[0]):
         out[k] = ground_g_core(z[k], prm)
 
 
-@njit(cache=True, nogil=True)
+@core
 def _ratio_batch(z, prm, out):  # pragma: no cover - compiled
     for k in range(z.shape[0]):
         out[k] = thrust_ratio_core(z[k], prm, True)

@@ -118,6 +118,7 @@ from numba import njit
 
 from flightlog.errors import ValidationError
 
+from ..jit import core
 from .registry import register_effect
 
 __all__ = [
@@ -274,7 +275,7 @@ def sink_disc_velocity(
     return u_r.reshape(shape), u_a.reshape(shape)
 
 
-@njit(cache=True, nogil=True)
+@core
 def _interval(nodes, x):  # pragma: no cover - compiled
     """``clip(searchsorted(nodes, x, side="right") - 1, 0, n - 2)`` for increasing ``nodes``."""
     lo = 0
@@ -293,7 +294,7 @@ def _interval(nodes, x):  # pragma: no cover - compiled
     return i
 
 
-@njit(cache=True, nogil=True)
+@core
 def sink_disc_core(grid_a, grid_rho, t_r, t_z, rho_over_radius, a_over_radius):  # pragma: no cover
     """``(u_rho, u_a)`` of :func:`sink_disc_velocity` at one point (compiled core)."""
     rho = abs(rho_over_radius)
@@ -320,7 +321,7 @@ def sink_disc_core(grid_a, grid_rho, t_r, t_z, rho_over_radius, a_over_radius): 
     return u_r, u_z
 
 
-@njit(cache=True, nogil=True)
+@core
 def _sink_disc_batch(grid_a, grid_rho, t_r, t_z, rho, a, u_r, u_a):  # pragma: no cover - compiled
     for k in range(rho.shape[0]):
         u_r[k], u_a[k] = sink_disc_core(grid_a, grid_rho, t_r, t_z, rho[k], a[k])
@@ -377,7 +378,7 @@ def flow_geometry(points_flu: np.ndarray, rotor_positions_flu: np.ndarray, rotor
     return geo
 
 
-@njit(cache=True, nogil=True)
+@core
 def _flow_geometry_core(grid_a, grid_rho, t_r, t_z, pts, rot, radius, geo):  # pragma: no cover
     for k in range(rot.shape[0]):
         for j in range(pts.shape[0]):
@@ -395,19 +396,19 @@ def _flow_geometry_core(grid_a, grid_rho, t_r, t_z, pts, rot, radius, geo):  # p
             geo[k, j, 5] = u_ax
 
 
-@njit(cache=True, nogil=True)
+@core
 def _profile(xi):  # pragma: no cover - compiled
     return 1.0 + xi / math.sqrt(1.0 + xi * xi)
 
 
-@njit(cache=True, nogil=True)
+@core
 def _erfc_core(x):  # pragma: no cover - compiled
     t = 1.0 / (1.0 + 0.3275911 * x)
     poly = t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429))))
     return poly * math.exp(-x * x)
 
 
-@njit(cache=True, nogil=True)
+@core
 def induced_flow_core(
     pts, rot, geo, vi, va, height, down, radius, prm, downwash_on, ground_flow_on, out, scratch
 ):  # pragma: no cover - compiled
@@ -575,7 +576,7 @@ def induced_flow_core(
             out[j, 2] -= u_f * dz
 
 
-@njit(cache=True, nogil=True)
+@core
 def baro_core(height, vi, rho, prm):  # pragma: no cover - compiled
     """Barometer disturbance (Pa) of one state: ``vi`` (K,) per rotor, ``prm`` packed params."""
     vi2 = 0.0
@@ -611,7 +612,7 @@ def _induced_flow_batch(
         )
 
 
-@njit(cache=True, nogil=True)
+@core
 def _baro_batch(hh, vi, rho, prm, out):  # pragma: no cover - compiled
     for b in range(vi.shape[0]):
         out[b] = baro_core(hh[b], vi[b], rho[b], prm)

@@ -85,10 +85,10 @@ import numbers
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from flightlog.errors import ValidationError
 
+from ..jit import core
 from .registry import register_effect
 
 __all__ = [
@@ -223,7 +223,7 @@ def pack_params(params: MotorParams) -> np.ndarray:
     return arr
 
 
-@njit(cache=True, nogil=True)
+@core
 def esc_duty_core(command, prm):  # pragma: no cover - compiled
     """Duty cycle of one command (clipped to 0..1); 0 below idle."""
     c = min(max(command, 0.0), 1.0)
@@ -231,7 +231,7 @@ def esc_duty_core(command, prm):  # pragma: no cover - compiled
     return prm[P_MAX_DUTY] * scaled if c >= prm[P_IDLE] else 0.0
 
 
-@njit(cache=True, nogil=True)
+@core
 def commanded_speed_core(command, voltage, torque_coeff, prm, esc_on):  # pragma: no cover - compiled
     """Steady-state speed Omega_c (rad/s) of one motor (see :func:`commanded_speed`)."""
     if not esc_on:
@@ -248,7 +248,7 @@ def commanded_speed_core(command, voltage, torque_coeff, prm, esc_on):  # pragma
     return min(max(omega, 0.0), prm[P_MAX_SPEED])
 
 
-@njit(cache=True, nogil=True)
+@core
 def motor_step_core(omega, omega_c, dt, prm, lag_on):  # pragma: no cover - compiled
     """Speed after ``dt`` of the exact first-order lag (``omega_c`` when the lag is off)."""
     if not lag_on:
@@ -257,25 +257,25 @@ def motor_step_core(omega, omega_c, dt, prm, lag_on):  # pragma: no cover - comp
     return omega_c + (omega - omega_c) * math.exp(-dt / tau)
 
 
-@njit(cache=True, nogil=True)
+@core
 def winding_current_core(omega, command, voltage, prm):  # pragma: no cover - compiled
     applied = esc_duty_core(command, prm) * max(voltage, 0.0)
     return max((applied - prm[P_KE] * omega) / prm[P_R], 0.0)
 
 
-@njit(cache=True, nogil=True)
+@core
 def motor_current_core(omega, command, voltage, prm):  # pragma: no cover - compiled
     """Battery-side current (A) of one ESC: duty * winding current."""
     return esc_duty_core(command, prm) * winding_current_core(omega, command, voltage, prm)
 
 
-@njit(cache=True, nogil=True)
+@core
 def reaction_torque_core(omega_dot, aero_torque, spin, prm):  # pragma: no cover - compiled
     """Yaw torque (N m, about +z FLU) of one rotor on the body: -s (Q + J dOmega/dt)."""
     return -spin * (aero_torque + prm[P_J] * omega_dot)
 
 
-@njit(cache=True, nogil=True)
+@core
 def loaded_bus_voltage_core(
     source, series_resistance, omega, command, other_current, prm
 ):  # pragma: no cover
@@ -297,7 +297,7 @@ def loaded_bus_voltage_core(
     return max(v, 0.0)
 
 
-@njit(cache=True, nogil=True)
+@core
 def _map_batch(kind, a, b, c, prm, flag, out):  # pragma: no cover - compiled
     """Elementwise driver of the cores over flat arrays (``kind`` selects the core)."""
     for k in range(out.shape[0]):
@@ -313,7 +313,7 @@ def _map_batch(kind, a, b, c, prm, flag, out):  # pragma: no cover - compiled
             out[k] = motor_current_core(a[k], b[k], c[k], prm)
 
 
-@njit(cache=True, nogil=True)
+@core
 def _bus_batch(e, series_resistance, omega, command, other, prm, out):  # pragma: no cover - compiled
     for k in range(out.shape[0]):
         out[k] = loaded_bus_voltage_core(e[k], series_resistance, omega[k], command[k], other[k], prm)

@@ -196,11 +196,11 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 from scipy.interpolate import CubicSpline
 
 from flightlog.errors import ValidationError
 
+from ..jit import core
 from .registry import register_effect
 
 __all__ = [
@@ -799,7 +799,7 @@ class RotorTable(NamedTuple):
 
 
 # ------------------------------------------------------------------------- compiled kernels
-@njit(cache=True, nogil=True)
+@core
 def _cell(nodes, x):  # pragma: no cover - compiled
     """Index ``i`` with ``nodes[i] <= x < nodes[i + 1]`` (the last cell for ``x = nodes[-1]``).
 
@@ -818,7 +818,7 @@ def _cell(nodes, x):  # pragma: no cover - compiled
     return lo
 
 
-@njit(cache=True, nogil=True)
+@core
 def _hermite_1d(nodes, data, x):  # pragma: no cover - compiled
     """Cubic Hermite interpolation of interleaved (value, derivative) ``data`` at ``x`` in range."""
     j = _cell(nodes, x)
@@ -834,7 +834,7 @@ def _hermite_1d(nodes, data, x):  # pragma: no cover - compiled
     )
 
 
-@njit(cache=True, nogil=True)
+@core
 def _lookup_one(s_nodes, mu_nodes, boundary, coeffs, limits, lambda_c, mu, clamp):  # pragma: no cover
     """``(C_T, C_Q, C_H, lambda_i, inside)`` at one ``(lambda_c, mu)`` (bicubic Hermite).
 
@@ -903,7 +903,7 @@ def _lookup_one(s_nodes, mu_nodes, boundary, coeffs, limits, lambda_c, mu, clamp
     return r0, r1, r2, r3, inside
 
 
-@njit(cache=True, nogil=True)
+@core
 def table_lookup(
     s_nodes, mu_nodes, boundary, coeffs, limits, lambda_c, mu, clamp, c_t, c_q, c_h, lambda_i
 ):  # pragma: no cover - compiled
@@ -928,7 +928,7 @@ def table_lookup(
     return n_outside
 
 
-@njit(cache=True, nogil=True)
+@core
 def table_rotor_forces(
     s_nodes,
     mu_nodes,
@@ -1021,7 +1021,7 @@ def table_rotor_forces(
     return n_outside
 
 
-@njit(cache=True, nogil=True)
+@core
 def _inputs_valid(omega, v_axial, v_inplane, rho, ground_ratio):  # pragma: no cover - compiled
     """True when every input is finite and in its range (else the Python checks say which is not)."""
     for x in omega:

@@ -56,11 +56,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from scipy.signal import lfilter
 
 from flightlog.errors import ValidationError
 
+from ..jit import core
 from .registry import register_effect
 
 __all__ = ["WindParams", "wind_series", "wind_at", "dryden_scales", "gust_profile"]
@@ -219,7 +219,7 @@ def wind_series(
     return out
 
 
-@njit(cache=True, nogil=True)
+@core
 def wind_at_core(t, t_grid, series, out):  # pragma: no cover - compiled
     """Wind (3,) at one time ``t`` into ``out``: linear in ``series`` (n, 3) on ``t_grid`` (n,),
     held beyond the ends (the compiled core of :func:`wind_at`)."""
@@ -244,7 +244,7 @@ def wind_at_core(t, t_grid, series, out):  # pragma: no cover - compiled
         out[c] = series[i, c] * (1.0 - frac) + series[i + 1, c] * frac
 
 
-@njit(cache=True, nogil=True)
+@core
 def _wind_batch(tq, t_grid, series, out):  # pragma: no cover - compiled
     for k in range(tq.shape[0]):
         wind_at_core(tq[k], t_grid, series, out[k])

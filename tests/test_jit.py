@@ -1,0 +1,121 @@
+"""The compiled cores compiled without reference counting (sim.jit) keep the two rules that make
+that safe: they allocate nothing and return no array."""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import pathlib
+
+import numpy as np
+import pytest
+from numba import types
+from numba.core.registry import CPUDispatcher
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+#: numpy calls that allocate (or, for np.interp on a scalar, allocate inside numba's version)
+ALLOCATING = {
+    "empty",
+    "zeros",
+    "ones",
+    "full",
+    "empty_like",
+    "zeros_like",
+    "ones_like",
+    "full_like",
+    "array",
+    "asarray",
+    "ascontiguousarray",
+    "copy",
+    "arange",
+    "linspace",
+    "concatenate",
+    "stack",
+    "hstack",
+    "vstack",
+    "interp",
+    "where",
+    "sort",
+    "argsort",
+    "searchsorted",
+    "dot",
+    "cross",
+}
+
+
+def _is_core(dec: ast.expr) -> bool:
+    text = ast.unparse(dec)
+    return text in ("core", "njit(**_JIT)") or text.startswith("core(")
+
+
+def _cores() -> list[tuple[str, ast.FunctionDef]]:
+    found = []
+    for path in sorted((ROOT / "sim").rglob("*.py")):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.FunctionDef) and any(_is_core(d) for d in node.decorator_list):
+                found.append((str(path.relative_to(ROOT)), node))
+    return found
+
+
+def test_the_cores_are_found():
+    names = {node.name for _, node in _cores()}
+    # the per-step path of the flight loop
+    for name in ("step_parts", "flow_into_row", "controller_step", "estimate_core", "_physics_step", "_run_core"):
+        assert name in names
+
+
+@pytest.mark.parametrize("path,node", _cores(), ids=lambda v: v.name if isinstance(v, ast.FunctionDef) else v)
+def test_core_allocates_nothing(path, node):
+    calls = {
+        (sub.func.attr if isinstance(sub.func, ast.Attribute) else getattr(sub.func, "id", ""))
+        for sub in ast.walk(node)
+        if isinstance(sub, ast.Call)
+    }
+    assert not calls & ALLOCATING, f"{path}:{node.lineno} {node.name} calls {sorted(calls & ALLOCATING)}"
+
+
+def _has_array(t) -> bool:
+    if isinstance(t, types.Array):
+        return True
+    if isinstance(t, types.BaseTuple):
+        return any(_has_array(x) for x in t)
+    return False
+
+
+def test_compiled_cores_return_no_array():
+    """Every core compiled in this process (a short flight and a batch compile or load them)
+    returns scalars, tuples of scalars or nothing; and the rules are what the decorator sets."""
+    from sim.flight import fly, fly_batch
+    from sim.pilots import FlightScript, ManualPilot
+
+    script = FlightScript(ManualPilot(3, duration=1.0))
+    fly(script, seed=3)
+    fly_batch([script, script], seeds=[3, 4], with_sensors=False)
+    checked = 0
+    modules = {path[:-3].replace("/", ".") for path, _ in _cores()}
+    for name in sorted(modules):
+        mod = importlib.import_module(name)
+        for attr, obj in vars(mod).items():
+            if not isinstance(obj, CPUDispatcher) or obj.py_func.__module__ != name:
+                continue
+            if obj.targetoptions.get("_nrt") is not False:
+                continue
+            for cres in obj.overloads.values():
+                checked += 1
+                ret = cres.signature.return_type
+                assert not _has_array(ret), f"{name}.{attr} returns {ret}"
+    assert checked > 0
+
+
+def test_interp_core_is_numpy_interp():
+    from sim.effects.battery import interp_core
+
+    rng = np.random.default_rng(0)
+    xp = np.sort(rng.uniform(0.0, 1.0, 12))
+    xp[0], xp[-1] = 0.0, 1.0
+    fp = np.cumsum(rng.uniform(0.1, 1.0, 12))
+    x = np.concatenate([rng.uniform(-0.2, 1.2, 500), xp, [0.0, 1.0]])
+    got = np.array([interp_core(v, xp, fp) for v in x])
+    np.testing.assert_array_equal(got, np.interp(x, xp, fp))
