@@ -34,6 +34,11 @@ from .vehicle import SimConfig
 SETPOINT_HZ = 100.0
 #: environment steps of a scripted flight: the compiled loop runs 0.5 s per call
 ENV_STEP_HZ = 2.0
+#: truth handed to the sensor thread at a time (s): the streaming suite has a per-call cost (seven
+#: models, a few dozen numpy calls each), so 0.5 s pieces cost it about twice the bulk suite. A
+#: 60 s manual plan (80.4 s floor to floor), best of 4 alternating runs in one process: 0.67 s with
+#: 0.5 s pieces, 0.55 s with 2 s, 0.46 s with 5 s (the last piece is then worked off after the loop)
+SENSOR_CHUNK_S = 5.0
 
 
 def describe_script(script: FlightScript) -> dict:
@@ -107,10 +112,11 @@ def fly(
     action = np.zeros(5)
     last_report = -math.inf
     # the sensor streams are produced while the flight goes on: a worker thread feeds each
-    # stretch of truth to the streaming sensor suite (the same numbers as the bulk suite) while
-    # the compiled loop, which releases the GIL, flies the next one
+    # stretch of truth (SENSOR_CHUNK_S) to the streaming sensor suite (the same numbers as the
+    # bulk suite) while the compiled loop, which releases the GIL, flies the next one
     suite = SensorSuiteModel(env.sensor_params, seed=env._sensor_seed) if overlap_sensors else None  # noqa: SLF001
     sim = env.sim
+    sensor_chunk = max(int(round(SENSOR_CHUNK_S / config.dt)), 1)
     with ThreadPoolExecutor(max_workers=1) as pool:
         pending = None
         fed = 0
@@ -120,7 +126,7 @@ def fly(
             env.physics_per_step = min(per_step, n_total - sim.n_recorded)
             env.step(action)
             n = sim.n_recorded
-            if suite is not None:
+            if suite is not None and (n - fed >= sensor_chunk or n >= n_total):
                 if pending is not None:
                     pending.result()
                 pending = pool.submit(_feed_sensors, suite, sim, fed, n)

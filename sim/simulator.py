@@ -77,6 +77,7 @@ from .effects import battery as battery_fx
 from .effects import motor as motor_fx
 from .effects import rotor as rotor_fx
 from .effects import wind as wind_fx
+from .jit import core
 from .truth import TRUTH_FIELDS
 from .vehicle import SimConfig, VehicleParams
 
@@ -815,34 +816,85 @@ def truth_from_record(
     record: _Record, start: int, dt: float, rho: float, stop: int | None = None
 ) -> dict[str, np.ndarray]:
     """The truth fields (NED / FRD) and times ``t`` of a record's steps ``start, ..., stop - 1``
-    (default: up to the last one recorded)."""
+    (default: up to the last one recorded).
+
+    One compiled pass over the record's rows (:func:`_truth_rows`) writes every field: the rows
+    are wide (every kernel column), so reading them once instead of once per field is what keeps
+    this cheap. The frame changes are sign flips and swaps, and the attitude that of
+    :func:`_q_ned_frd_rows`, the same arithmetic."""
     n = record.n if stop is None else min(int(stop), record.n)
-    r = {k: v[start:n] for k, v in record.buf.items()}
-    qpos, qvel, qacc = r["qpos"], r["qvel"], r["qacc"]
-    return {
-        "t": np.arange(start, n) * dt,
-        "position": ned_from_enu(qpos[:, 0:3]),
-        "velocity": ned_from_enu(qvel[:, 0:3]),
-        "acceleration": ned_from_enu(qacc[:, 0:3]),
-        "q": _q_ned_frd_rows(qpos[:, 3:7]),
-        "angular_velocity": frd_from_flu(qvel[:, 3:6]),
-        "angular_acceleration": frd_from_flu(qacc[:, 3:6]),
-        "wind": ned_from_enu(r["wind"]),
-        "air_velocity": frd_from_flu(r["air"]),
-        "air_density": np.full(n - start, rho),
-        "induced_flow": frd_from_flu(r["flow"]),
-        "baro_pressure_disturbance": r["baro"].copy(),
-        "motor_command": r["command"].copy(),
-        "rotor_speed": r["rotor_speed"].copy(),
-        "rotor_thrust": r["thrust"].copy(),
-        "rotor_torque": r["torque"].copy(),
-        "rotor_induced_velocity": r["v_ind"].copy(),
-        "battery_voltage": r["voltage"].copy(),
-        "battery_current": r["current"].copy(),
-        "battery_soc": r["soc"].copy(),
-        "height": qpos[:, 2].copy(),
-        "on_ground": r["on_ground"] > 0.5,
+    m = max(n - start, 0)
+    out = {
+        "position": np.empty((m, 3)),
+        "velocity": np.empty((m, 3)),
+        "acceleration": np.empty((m, 3)),
+        "q": np.empty((m, 4)),
+        "angular_velocity": np.empty((m, 3)),
+        "angular_acceleration": np.empty((m, 3)),
+        "wind": np.empty((m, 3)),
+        "air_velocity": np.empty((m, 3)),
+        "induced_flow": np.empty((m, record.n_anem, 3)),
+        "baro_pressure_disturbance": np.empty(m),
+        "motor_command": np.empty((m, 4)),
+        "rotor_speed": np.empty((m, 4)),
+        "rotor_thrust": np.empty((m, 4)),
+        "rotor_torque": np.empty((m, 4)),
+        "rotor_induced_velocity": np.empty((m, 4)),
+        "battery_voltage": np.empty(m),
+        "battery_current": np.empty(m),
+        "battery_soc": np.empty(m),
+        "height": np.empty(m),
+        "on_ground": np.empty(m, dtype=np.bool_),
     }
+    _truth_rows(record.rows, start, start + m, record.c_qacc, record.c_on_ground, *out.values())
+    return {
+        "t": np.arange(start, start + m) * dt,
+        **{k: out[k] for k in list(out)[:8]},
+        "air_density": np.full(m, rho),
+        **{k: out[k] for k in list(out)[8:]},
+    }
+
+
+@core
+def _truth_rows(
+    rows, start, stop, c_qacc, c_on, pos, vel, acc, q, rate, rate_dot, wind, air, flow, baro, cmd,
+    omega, thrust, torque, v_ind, volt, current, soc, height, on_ground,
+):  # pragma: no cover - compiled  # fmt: skip
+    """The fields of :func:`truth_from_record` for rows ``[start, stop)``, one row at a time."""
+    k = kernel_mod
+    for r in range(start, stop):
+        row = rows[r]
+        i = r - start
+        # ENU -> NED: (y, x, -z); FLU -> FRD: (x, -y, -z)
+        pos[i, 0], pos[i, 1], pos[i, 2] = row[k.C_QPOS + 1], row[k.C_QPOS], -row[k.C_QPOS + 2]
+        vel[i, 0], vel[i, 1], vel[i, 2] = row[k.C_QVEL + 1], row[k.C_QVEL], -row[k.C_QVEL + 2]
+        acc[i, 0], acc[i, 1], acc[i, 2] = row[c_qacc + 1], row[c_qacc], -row[c_qacc + 2]
+        rate[i, 0], rate[i, 1], rate[i, 2] = row[k.C_QVEL + 3], -row[k.C_QVEL + 4], -row[k.C_QVEL + 5]
+        rate_dot[i, 0], rate_dot[i, 1], rate_dot[i, 2] = row[c_qacc + 3], -row[c_qacc + 4], -row[c_qacc + 5]
+        wind[i, 0], wind[i, 1], wind[i, 2] = row[k.C_WIND + 1], row[k.C_WIND], -row[k.C_WIND + 2]
+        air[i, 0], air[i, 1], air[i, 2] = row[k.C_AIR], -row[k.C_AIR + 1], -row[k.C_AIR + 2]
+        w, x, y, z = row[k.C_QPOS + 3], row[k.C_QPOS + 4], row[k.C_QPOS + 5], row[k.C_QPOS + 6]
+        q0 = -(w + z)
+        s = _SQRT_HALF if q0 >= 0.0 else -_SQRT_HALF
+        q[i, 0] = q0 * s
+        q[i, 1] = -(x + y) * s
+        q[i, 2] = (y - x) * s
+        q[i, 3] = (z - w) * s
+        for j in range(flow.shape[1]):
+            c = k.C_FLOW + 3 * j
+            flow[i, j, 0], flow[i, j, 1], flow[i, j, 2] = row[c], -row[c + 1], -row[c + 2]
+        for m in range(4):
+            cmd[i, m] = row[k.C_CMD + m]
+            omega[i, m] = row[k.C_OMEGA + m]
+            thrust[i, m] = row[k.C_THRUST + m]
+            torque[i, m] = row[k.C_TORQUE + m]
+            v_ind[i, m] = row[k.C_VIND + m]
+        baro[i] = row[k.C_BARO]
+        volt[i] = row[k.C_VOLT]
+        current[i] = row[k.C_IBAT]
+        soc[i] = row[k.C_SOC]
+        height[i] = row[k.C_QPOS + 2]
+        on_ground[i] = row[c_on] > 0.5
 
 
 _NO_WIND_T = np.zeros(1)

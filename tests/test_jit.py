@@ -62,8 +62,8 @@ def _cores() -> list[tuple[str, ast.FunctionDef]]:
 def test_the_cores_are_found():
     names = {node.name for _, node in _cores()}
     # the per-step path of the flight loop
-    for name in ("step_parts", "flow_into_row", "controller_step", "estimate_core", "_physics_step", "_run_core"):
-        assert name in names
+    hot = ("step_parts", "flow_into_row", "controller_step", "estimate_core", "_physics_step", "_run_core")
+    assert set(hot) <= names
 
 
 @pytest.mark.parametrize("path,node", _cores(), ids=lambda v: v.name if isinstance(v, ast.FunctionDef) else v)

@@ -236,3 +236,53 @@ def test_setpoint_table_and_batch_inputs_are_checked():
         fly_batch([])
     with pytest.raises(ValueError, match="2 seeds"):
         fly_batch([FlightScript(Hover(duration=1.0))], seeds=[1, 2])
+
+
+def test_truth_from_record_is_the_frame_conversions():
+    """The one-pass compiled truth conversion equals the flightlog.frames conversions of the
+    recorded columns, bit for bit (the attitude to rounding against the scipy-based one), for
+    the whole record and for a tail."""
+    from flightlog.frames import frd_from_flu, ned_from_enu, q_ned_frd_from_q_enu_flu
+    from sim.simulator import _q_ned_frd_rows, truth_from_record
+
+    config = SimConfig()
+    sim = Simulator(config)
+    sim.reset(seed=5, yaw=0.7)
+    sim.advance(_commands(config, 1800, seed=4))
+    sim._complete_flow(sim.n_recorded)  # noqa: SLF001 - the record as the loop leaves it
+    rec = sim._record  # noqa: SLF001
+    for start, stop in ((0, None), (1234, 1500), (7, 7)):
+        got = truth_from_record(rec, start, sim.dt, 1.2, stop)
+        r = {k: v[start : rec.n if stop is None else stop] for k, v in rec.buf.items()}
+        want = {
+            "position": ned_from_enu(r["qpos"][:, :3]),
+            "velocity": ned_from_enu(r["qvel"][:, :3]),
+            "acceleration": ned_from_enu(r["qacc"][:, :3]),
+            "angular_velocity": frd_from_flu(r["qvel"][:, 3:]),
+            "angular_acceleration": frd_from_flu(r["qacc"][:, 3:]),
+            "wind": ned_from_enu(r["wind"]),
+            "air_velocity": frd_from_flu(r["air"]),
+            "induced_flow": frd_from_flu(r["flow"]),
+            "motor_command": r["command"],
+            "rotor_speed": r["rotor_speed"],
+            "rotor_thrust": r["thrust"],
+            "rotor_torque": r["torque"],
+            "rotor_induced_velocity": r["v_ind"],
+            "baro_pressure_disturbance": r["baro"],
+            "battery_voltage": r["voltage"],
+            "battery_current": r["current"],
+            "battery_soc": r["soc"],
+            "height": r["qpos"][:, 2],
+            "on_ground": r["on_ground"] > 0.5,
+        }
+        n = len(r["qpos"])
+        assert len(got["t"]) == n
+        np.testing.assert_array_equal(got["t"], np.arange(start, start + n) * sim.dt)
+        for k, v in want.items():
+            assert got[k].dtype == v.dtype and got[k].shape == v.shape, k
+            np.testing.assert_array_equal(got[k], v, err_msg=k)
+        np.testing.assert_array_equal(got["q"], _q_ned_frd_rows(r["qpos"][:, 3:7]))
+        np.testing.assert_allclose(got["q"], q_ned_frd_from_q_enu_flu(r["qpos"][:, 3:7]), rtol=0, atol=1e-14)
+        assert np.all(got["q"][:, 0] >= 0.0)
+        assert np.all(got["air_density"] == 1.2)
+    assert truth_from_record(rec, 0, sim.dt, 1.2)["on_ground"].any()
