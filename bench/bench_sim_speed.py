@@ -291,8 +291,7 @@ def _replay_floor(config: SimConfig, script, seed: int, truth, repeats: int) -> 
     sim.advance(np.ascontiguousarray(truth["motor_command"]))
     if not np.array_equal(sim.truth_arrays()["position"], truth["position"]):
         raise RuntimeError("replay: the re-run did not reproduce the flight")
-    rows = sim._record.rows[: sim.n_recorded]  # noqa: SLF001 - the recorded kernel rows
-    xfrc = np.ascontiguousarray(rows[:, kernel.C_XFRC : kernel.C_XFRC + 6])
+    xfrc = np.ascontiguousarray(sim._record.view()["xfrc"])  # noqa: SLF001 - the applied wrench per step
 
     @njit(cache=False)
     def replay(fn_step, m_addr, d_addr, xrow, forces):  # pragma: no cover - compiled

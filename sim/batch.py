@@ -204,9 +204,11 @@ class BatchSimulator:
         self._seeds = seeds
         self._step_index = 0
         self.n_rotor_clamped = 0
-        self._rows = np.zeros((max(int(capacity_s / self.dt), 1) * n, kernel_mod.n_columns(self._n_anem) + 7))
+        #: one contiguous record per vehicle (sim.loop: (N, capacity, record width))
+        cap = max(int(capacity_s / self.dt), 1)
+        self._records = np.zeros((n, cap, kernel_mod.record_width(self._n_anem)))
         self._n_rec = 0
-        self._flow_done = 0  # vehicle-steps whose rows hold their induced flow
+        self._flow_done = 0  # steps whose rows hold their induced flow (every vehicle)
         self._wind_t = np.zeros(1)
         self._wind_series = np.zeros((n, 1, 3))
         if self._wind_on:
@@ -238,19 +240,19 @@ class BatchSimulator:
 
         if self._seeds is None:
             raise ValidationError("BatchSimulator: call reset(seeds) first")
-        n = self.n
-        need = (self._n_rec + n_steps) * n
-        if need > self._rows.shape[0]:
-            grown = np.zeros((max(need, 2 * self._rows.shape[0]), self._rows.shape[1]))
-            grown[: self._n_rec * n] = self._rows[: self._n_rec * n]
-            self._rows = grown
+        need = self._n_rec + n_steps
+        cap = self._records.shape[1]
+        if need > cap:
+            grown = np.zeros((self.n, max(need, 2 * cap), self._records.shape[2]))
+            grown[:, : self._n_rec] = self._records[:, : self._n_rec]
+            self._records = grown
         if self._wind_on:
             t_end = (self._step_index + n_steps) * self.dt
             if t_end > self._wind_t[-1]:
                 self._make_wind(max(2.0 * self._wind_t[-1] + 1.0, t_end + 1.0))
         return loop.physics_args(
             self, self._qpos, self._qvel, self._qacc, self._xfrc, self._wind_t, self._wind_series,
-            self.origin, self._rows, self._n_rec * n, kernel_mod.n_columns(self._n_anem),
+            self.origin, self._records, self._n_rec,
         )  # fmt: skip
 
     def _advanced(self, n_steps: int, n_clamped: int) -> None:
@@ -265,11 +267,11 @@ class BatchSimulator:
         if self._flow_done < self._n_rec:
             from . import loop
 
-            loop.fill_flow_rows(self, self._rows, self._flow_done * self.n, self._n_rec * self.n)
+            for j in range(self.n):
+                loop.fill_flow_rows(self, self._records[j], self._flow_done, self._n_rec)
             self._flow_done = self._n_rec
         n = self._n_rec if n_steps is None else min(int(n_steps), self._n_rec)
-        rows = self._rows[i : self._n_rec * self.n : self.n]
-        return _Record.wrap(rows, n, self._n_anem)
+        return _Record.wrap(self._records[i, : self._n_rec], n, self._n_anem)
 
     def truth_arrays(self, i: int, n_steps: int | None = None) -> dict[str, np.ndarray]:
         """Vehicle ``i``'s truth fields (NED / FRD, relative to its origin), its first ``n_steps``."""

@@ -205,6 +205,74 @@ def n_columns(n_anemometers: int) -> int:
     return C_FLOW + 3 * n_anemometers
 
 
+# ------------------------------------------------------------------ recorded columns
+#: the kernel columns a recording keeps per step (``sim.simulator._Record``), in order: what the
+#: truth stream and the anemometer flow need, and the applied wrench; the record row then holds
+#: ``qacc`` (6), the contact flag, the barometer disturbance and the flow (3 A)
+RECORDED = (
+    "qpos",
+    "qvel",
+    "command",
+    "rotor_speed",
+    "wind",
+    "air_velocity",
+    "thrust",
+    "torque",
+    "induced_velocity",
+    "xfrc",
+    "voltage",
+    "battery_current",
+    "soc",
+)
+_WIDTH = dict(COLUMNS)
+#: kernel column of each recorded column (int64; :func:`record_row`)
+RECORD_COLUMNS = np.array(
+    [OFFSETS[name] + j for name in RECORDED for j in range(_WIDTH[name])], dtype=np.int64
+)
+RECORD_COLUMNS.setflags(write=False)
+R_OFFSETS: dict[str, int] = {}
+_o = 0
+for _name in RECORDED:
+    R_OFFSETS[_name] = _o
+    _o += _WIDTH[_name]
+R_QACC = _o
+R_ON_GROUND = _o + 6
+R_BARO = _o + 7
+R_FLOW = _o + 8
+del _o, _name
+R_QPOS = R_OFFSETS["qpos"]
+R_QVEL = R_OFFSETS["qvel"]
+R_CMD = R_OFFSETS["command"]
+R_OMEGA = R_OFFSETS["rotor_speed"]
+R_WIND = R_OFFSETS["wind"]
+R_AIR = R_OFFSETS["air_velocity"]
+R_THRUST = R_OFFSETS["thrust"]
+R_TORQUE = R_OFFSETS["torque"]
+R_VIND = R_OFFSETS["induced_velocity"]
+R_XFRC = R_OFFSETS["xfrc"]
+R_VOLT = R_OFFSETS["voltage"]
+R_IBAT = R_OFFSETS["battery_current"]
+R_SOC = R_OFFSETS["soc"]
+
+
+def record_width(n_anemometers: int) -> int:
+    """Width of a recorded row (:data:`RECORDED`, qacc, contact flag, barometer, flow)."""
+    return R_FLOW + 3 * n_anemometers
+
+
+@core
+def record_row(krow, rrow, cols, with_flow):  # pragma: no cover - compiled
+    """Copy the recorded columns ``cols`` (:data:`RECORD_COLUMNS`) of the kernel row ``krow``
+    into the record row ``rrow``; with ``with_flow`` also the barometer disturbance and the flow
+    (a loop that leaves the flow out fills them in later, :func:`flow_into_row`)."""
+    for j in range(cols.shape[0]):
+        rrow[j] = krow[cols[j]]
+    if with_flow:
+        rrow[R_BARO] = krow[C_BARO]
+        for j in range(krow.shape[0] - C_FLOW):
+            rrow[R_FLOW + j] = krow[C_FLOW + j]
+
+
 # ------------------------------------------------------------------ packed vehicle parameters
 # layout of ``scalars``
 S_RHO, S_RADIUS, S_KQ_STATIC, S_MIN_HUB, S_J = range(5)
@@ -378,13 +446,15 @@ def work_size(n_anem):  # pragma: no cover - compiled
 
 @core
 def flow_into_row(
-    parts, with_flow, downwash_on, gflow_on, vind, air, height, down, row, flow_out, flow_scratch
-):  # pragma: no cover - compiled
-    """Step 7 of the kernel for one row: the induced flow at the anemometers (FLU) and the
-    barometer disturbance from the rotors' induced velocities ``vind`` (4,), the body air velocity
-    ``air`` (3,), the CoM ``height`` and the world's down axis in the body ``down`` (3,); zero when
-    ``with_flow`` is off or no rotor induces any flow. The flow feeds nothing back into the
-    dynamics, so a loop may evaluate it later from the recorded row (:func:`sim.loop.fill_flow`)."""
+    parts, with_flow, downwash_on, gflow_on, vind, air, height, down, row, c_flow, c_baro, flow_out,
+    flow_scratch,
+):  # pragma: no cover - compiled  # fmt: skip
+    """Step 7 of the kernel for one row: the induced flow at the anemometers (FLU, into
+    ``row[c_flow:]``) and the barometer disturbance (``row[c_baro]``) from the rotors' induced
+    velocities ``vind`` (4,), the body air velocity ``air`` (3,), the CoM ``height`` and the world's
+    down axis in the body ``down`` (3,); zero when ``with_flow`` is off or no rotor induces any
+    flow. The flow feeds nothing back into the dynamics, so a loop may evaluate it later from the
+    recorded row (:func:`sim.loop.fill_flow`, record columns ``R_FLOW``, ``R_BARO``)."""
     scalars = parts[P_SCALARS]
     flow = parts[P_FLOW]
     anem_pos = parts[P_ANEM]
@@ -411,12 +481,12 @@ def flow_into_row(
         )
         for j in range(n_anem):
             for c in range(3):
-                row[C_FLOW + 3 * j + c] = flow_out[j, c]
-        row[C_BARO] = baro_core(height, vind, scalars[S_RHO], flow) if gflow_on else 0.0
+                row[c_flow + 3 * j + c] = flow_out[j, c]
+        row[c_baro] = baro_core(height, vind, scalars[S_RHO], flow) if gflow_on else 0.0
     else:
         for j in range(3 * n_anem):
-            row[C_FLOW + j] = 0.0
-        row[C_BARO] = 0.0
+            row[c_flow + j] = 0.0
+        row[c_baro] = 0.0
 
 
 @core
@@ -667,8 +737,9 @@ def step_parts(
         row[C_VRCN] = v_rc_n
         # 7. induced flow at the anemometers and the barometer disturbance
         flow_into_row(
-            parts, with_flow, downwash_on, gflow_on, vind, air, height, down, row, flow_out, flow_scratch
-        )
+            parts, with_flow, downwash_on, gflow_on, vind, air, height, down, row, C_FLOW, C_BARO,
+            flow_out, flow_scratch,
+        )  # fmt: skip
         if advance:
             for m in range(4):
                 vstate[i, m] = row[C_OMN + m]

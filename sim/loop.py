@@ -25,9 +25,12 @@ below the floor plane before the step, which is when MuJoCo's collision detectio
 finds the contact (``ncon > 0`` after ``mj_step``) -- because ``ncon`` is not an array field.
 
 Layout of the arrays (leading axis: vehicle ``i``): ``qpos`` (N, 7), ``qvel`` (N, 6), ``qacc`` (N, 6)
-are views of ``MjData``'s arrays; ``xfrc`` (N, 6) the vehicles' rows of ``xfrc_applied``; the record
-``rec`` holds row ``row0 + k N + i`` for step ``k`` of vehicle ``i`` (the kernel's columns, then
-``qacc`` and the contact flag at ``c_qacc`` and ``c_qacc + 6``).
+are views of ``MjData``'s arrays; ``xfrc`` (N, 6) the vehicles' rows of ``xfrc_applied``; the
+records ``rec`` (N, capacity, width) hold one contiguous record per vehicle: row ``k`` of vehicle
+``i`` is its step ``k``, the kernel columns of :data:`sim.kernel.RECORDED`, then ``qacc``, the
+contact flag, the barometer disturbance and the anemometer flow (offsets ``sim.kernel.R_*``). The
+kernel writes its full rows into a scratch array each step; only the recorded columns are kept
+(about 0.45 of the kernel row: a long flight's record is that much smaller).
 """
 
 from __future__ import annotations
@@ -176,12 +179,15 @@ def _physics_step(
     origin,
     feet,
     foot_radius,
+    krows,
     rec,
-    row0,
-    c_qacc,
+    kr,
+    cols,
     qrel,
 ):  # pragma: no cover - compiled
-    """Simulator.step for every vehicle of the model at once; returns the clamped-rotor count or -1."""
+    """Simulator.step for every vehicle of the model at once: the kernel writes its rows into
+    ``krows`` (N, kernel columns), the recorded columns ``cols`` go to ``rec[i, kr]``; returns the
+    clamped-rotor count or -1."""
     n = qpos.shape[0]
     for i in range(n):
         _call_pp(fn_q2m, rot[i].ctypes.data, qpos[i, 3:7].ctypes.data)
@@ -194,10 +200,12 @@ def _physics_step(
         for c in range(2, 7):
             qrel[i, c] = qpos[i, c]
     n_clamped = kernel_mod.step_parts(
-        parts, bits, dt, qrel, rot, qvel, vstate, cmd, wind, ext, rec, row0, xfrc, work
+        parts, bits, dt, qrel, rot, qvel, vstate, cmd, wind, ext, krows, 0, xfrc, work
     )
     if n_clamped < 0:
         return -1
+    for i in range(n):
+        kernel_mod.record_row(krows[i], rec[i, kr], cols, False)
     # contact before the step: a foot sphere touching the floor plane (z = 0)
     for i in range(n):
         on = 0.0
@@ -207,11 +215,11 @@ def _physics_step(
             )
             if z - foot_radius <= 0.0:
                 on = 1.0
-        rec[row0 + i, c_qacc + 6] = on
+        rec[i, kr, kernel_mod.R_ON_GROUND] = on
     _call_pp(fn_step, m_addr, d_addr)
     for i in range(n):
         for c in range(6):
-            rec[row0 + i, c_qacc + c] = qacc[i, c]
+            rec[i, kr, kernel_mod.R_QACC + c] = qacc[i, c]
     return n_clamped
 
 
@@ -240,15 +248,15 @@ def _fill_flow_core(
     for r in range(start, stop):
         row = rows[r]
         for c in range(4):
-            q[c] = row[kernel_mod.C_QPOS + 3 + c]
-            vind[c] = row[kernel_mod.C_VIND + c]
+            q[c] = row[kernel_mod.R_QPOS + 3 + c]
+            vind[c] = row[kernel_mod.R_VIND + c]
         _call_pp(fn_q2m, rot.ctypes.data, q.ctypes.data)
         for c in range(3):
-            air[c] = row[kernel_mod.C_AIR + c]
+            air[c] = row[kernel_mod.R_AIR + c]
             down[c] = -rot[2, c]
         kernel_mod.flow_into_row(
-            parts, with_flow, downwash_on, gflow_on, vind, air, row[kernel_mod.C_QPOS + 2], down, row,
-            flow_out, scratch,
+            parts, with_flow, downwash_on, gflow_on, vind, air, row[kernel_mod.R_QPOS + 2], down, row,
+            kernel_mod.R_FLOW, kernel_mod.R_BARO, flow_out, scratch,
         )  # fmt: skip
 
 
@@ -285,6 +293,7 @@ def _run(physics, k0, n_steps, commands, control, controlled):  # pragma: no cov
         np.empty(13),
         np.empty(13),
         np.empty(4),
+        np.empty((qpos.shape[0], kernel_mod.C_FLOW + 3 * offsets[offsets.shape[0] - 1])),
     )
     parts = kernel_mod.unpack(blob, offsets)
     return _run_core(physics, parts, k0, n_steps, commands, control, controlled, scratch)
@@ -296,11 +305,11 @@ def _run_core(physics, parts, k0, n_steps, commands, control, controlled, scratc
     a core (:mod:`sim.jit`), so the steps pay no reference counting."""
     (
         fn_step, fn_q2m, m_addr, d_addr, blob, offsets, bits, dt, qpos, qvel, qacc, xfrc, rot,
-        vstate, cmd, wind, ext, wind_on, wind_t, wind_series, origin, feet, foot_radius, rec, row0,
-        c_qacc,
+        vstate, cmd, wind, ext, wind_on, wind_t, wind_series, origin, feet, foot_radius, rec, kr0,
+        cols,
     ) = physics  # fmt: skip
     n = qpos.shape[0]
-    qrel, work, truth, est, c4 = scratch
+    qrel, work, truth, est, c4, krows = scratch
     (
         ctl_blob, ctl_state, est_state, est_delay, est_hold, errors, sp_table, sp_t0, sp_dt, events,
         flags, modes,
@@ -341,7 +350,7 @@ def _run_core(physics, parts, k0, n_steps, commands, control, controlled, scratc
         r = _physics_step(
             fn_step, fn_q2m, m_addr, d_addr, t, parts, work, bits, dt,
             qpos, qvel, qacc, xfrc, rot, vstate, cmd, wind, ext, wind_on, wind_t, wind_series,
-            origin, feet, foot_radius, rec, row0 + k * n, c_qacc, qrel,
+            origin, feet, foot_radius, krows, rec, kr0 + k, cols, qrel,
         )  # fmt: skip
         if r < 0:
             return -(k + 1)
@@ -353,9 +362,9 @@ def run_commands(physics, k0, commands) -> int:
     """Step ``commands.shape[0]`` physics steps with given ESC commands (n_steps, N, 4).
 
     ``physics`` is the tuple of :meth:`sim.simulator.Simulator.loop_physics` (or of a batch).
-    Step ``k`` is at time ``(k0 + k) dt`` and records rows ``row0 + k N + i``. Returns the number
-    of clamped rotor samples, or ``-(k + 1)`` when step ``k`` had a non-finite command (nothing of
-    that step is applied).
+    Step ``k`` is at time ``(k0 + k) dt`` and writes record row ``k_rec + k`` of each vehicle
+    (``physics``). Returns the number of clamped rotor samples, or ``-(k + 1)`` when step ``k`` had
+    a non-finite command (nothing of that step is applied).
     """
     with profiler_timers_off():
         return _run_commands(physics, k0, commands)
@@ -392,9 +401,10 @@ def _run_controlled(physics, k0, n_steps, control):  # pragma: no cover - compil
     return _run(physics, k0, n_steps, np.zeros((0, 1, 4)), control, True)
 
 
-def physics_args(sim, qpos, qvel, qacc, xfrc, wind_t, wind_series, origin, rows, row0, c_qacc) -> tuple:
+def physics_args(sim, qpos, qvel, qacc, xfrc, wind_t, wind_series, origin, records, k_rec) -> tuple:
     """The ``physics`` tuple of the loops for a simulator or a batch ``sim`` (its model, data,
-    packed kernel parameters, work arrays and feet) and the given state views and record."""
+    packed kernel parameters, work arrays and feet), the given state views, and the ``records``
+    (N, capacity, :func:`sim.kernel.record_width`) whose step ``k_rec`` the first step writes."""
     return (
         mujoco_function("mj_step"),
         mujoco_function("mju_quat2Mat"),
@@ -418,9 +428,9 @@ def physics_args(sim, qpos, qvel, qacc, xfrc, wind_t, wind_series, origin, rows,
         origin,
         sim._feet_flu,  # noqa: SLF001
         sim._foot_radius,  # noqa: SLF001
-        rows,
-        row0,
-        c_qacc,
+        records,
+        k_rec,
+        kernel_mod.RECORD_COLUMNS,
     )
 
 

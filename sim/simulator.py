@@ -301,70 +301,76 @@ def bus_voltage(
 # recording
 # ---------------------------------------------------------------------------------------------
 class _Record:
-    """Preallocated per-step rows, grown by doubling: the kernel's output row plus ``qacc`` and
-    ``on_ground``; :attr:`buf` names the truth's columns (views into the rows)."""
+    """Preallocated per-step rows, grown by doubling: the recorded kernel columns
+    (:data:`sim.kernel.RECORDED`), ``qacc``, ``on_ground``, the barometer disturbance and the
+    anemometer flow (offsets ``sim.kernel.R_*``); :attr:`buf` names the truth's columns (views
+    into the rows). :attr:`rows` is ``records[0]`` of a (1, capacity, width) array, the form the
+    compiled loop writes (:func:`sim.loop.physics_args`)."""
 
-    #: truth buffer name -> (kernel column, trailing shape)
-    FIELDS: dict[str, tuple[str, tuple[int, ...]]] = {
-        "qpos": ("qpos", (7,)),
-        "qvel": ("qvel", (6,)),
-        "wind": ("wind", (3,)),
-        "air": ("air_velocity", (3,)),
-        "baro": ("baro_pressure_disturbance", ()),
-        "command": ("command", (4,)),
-        "rotor_speed": ("rotor_speed", (4,)),
-        "thrust": ("thrust", (4,)),
-        "torque": ("torque", (4,)),
-        "v_ind": ("induced_velocity", (4,)),
-        "voltage": ("voltage", ()),
-        "current": ("battery_current", ()),
-        "soc": ("soc", ()),
+    #: truth buffer name -> (record offset, trailing shape)
+    FIELDS: dict[str, tuple[int, tuple[int, ...]]] = {
+        "qpos": (kernel_mod.R_QPOS, (7,)),
+        "qvel": (kernel_mod.R_QVEL, (6,)),
+        "wind": (kernel_mod.R_WIND, (3,)),
+        "air": (kernel_mod.R_AIR, (3,)),
+        "baro": (kernel_mod.R_BARO, ()),
+        "command": (kernel_mod.R_CMD, (4,)),
+        "rotor_speed": (kernel_mod.R_OMEGA, (4,)),
+        "thrust": (kernel_mod.R_THRUST, (4,)),
+        "torque": (kernel_mod.R_TORQUE, (4,)),
+        "v_ind": (kernel_mod.R_VIND, (4,)),
+        "voltage": (kernel_mod.R_VOLT, ()),
+        "current": (kernel_mod.R_IBAT, ()),
+        "soc": (kernel_mod.R_SOC, ()),
+        "xfrc": (kernel_mod.R_XFRC, (6,)),
+        "qacc": (kernel_mod.R_QACC, (6,)),
+        "on_ground": (kernel_mod.R_ON_GROUND, ()),
     }
 
     def __init__(self, n_anem: int, capacity: int = 4096) -> None:
         self._layout(n_anem)
         self.n = 0
-        self._set(np.zeros((capacity, self.width)))
+        self._set(np.zeros((1, capacity, self.width)))
 
-    def _set(self, rows: np.ndarray) -> None:
-        self.rows = rows
-        self.capacity = rows.shape[0]
-        cap = self.capacity
+    def _set(self, records: np.ndarray) -> None:
+        self.records = records
+        self.rows = records[0]
+        self.capacity = self.rows.shape[0]
+        self._views(self.rows)
+
+    def _views(self, rows: np.ndarray) -> None:
+        cap = rows.shape[0]
         buf: dict[str, np.ndarray] = {}
-        for key, (col, trailing) in self.FIELDS.items():
-            o = kernel_mod.OFFSETS[col]
+        for key, (o, trailing) in self.FIELDS.items():
             if trailing:
                 buf[key] = rows[:, o : o + int(np.prod(trailing))].reshape((cap,) + trailing)
             else:
                 buf[key] = rows[:, o]
-        buf["flow"] = rows[:, kernel_mod.C_FLOW : self.width_kernel].reshape(cap, self.n_anem, 3)
-        buf["qacc"] = rows[:, self.c_qacc : self.c_qacc + 6]
-        buf["on_ground"] = rows[:, self.c_on_ground]
+        buf["flow"] = rows[:, kernel_mod.R_FLOW : self.width].reshape(cap, self.n_anem, 3)
         self.buf = buf
 
     @classmethod
     def wrap(cls, rows: np.ndarray, n: int, n_anem: int) -> _Record:
-        """A record over existing rows (e.g. one vehicle's rows of a batch), ``n`` of them filled."""
+        """A record over existing rows (e.g. one vehicle's record of a batch), ``n`` of them filled."""
         rec = cls.__new__(cls)
         rec._layout(n_anem)
         rec.n = n
-        rec._set(rows)
+        rec.records = rows[None]
+        rec.rows = rows
+        rec.capacity = rows.shape[0]
+        rec._views(rows)
         return rec
 
     def _layout(self, n_anem: int) -> None:
         self.n_anem = n_anem
-        self.width_kernel = kernel_mod.n_columns(n_anem)
-        self.c_qacc = self.width_kernel
-        self.c_on_ground = self.width_kernel + 6
-        self.qacc_slice = slice(self.c_qacc, self.c_qacc + 6)
-        self.width = self.width_kernel + 7
+        self.width = kernel_mod.record_width(n_anem)
 
     def reserve(self, extra: int) -> None:
         need = self.n + extra
         if need <= self.capacity:
             return
-        grown = np.zeros((max(need, 2 * self.capacity), self.width))
-        grown[: self.n] = self.rows[: self.n]
+        grown = np.zeros((1, max(need, 2 * self.capacity), self.width))
+        grown[0, : self.n] = self.rows[: self.n]
         self._set(grown)
 
     def view(self) -> dict[str, np.ndarray]:
@@ -423,6 +429,8 @@ class Simulator:
         self.n_rotor_clamped = 0
         self._seed: int | None = None
         self._record = _Record(self._n_anem)
+        #: the kernel's output row of the current step (the record keeps part of it)
+        self._krow = np.zeros((1, kernel_mod.n_columns(self._n_anem)))
         self._flow_done = 0
         self._wind_t: np.ndarray | None = None
         self._wind_series: np.ndarray | None = None
@@ -447,7 +455,8 @@ class Simulator:
         self._ext[0, 3:6] = value
 
     def _bind_kernel_args(self) -> None:
-        """The kernel's arguments but the row index and xfrc row, fixed until the record grows."""
+        """The kernel's arguments but the row index and xfrc row; the kernel writes its row into
+        ``_krow``, and :meth:`step` keeps the recorded columns (:func:`sim.kernel.record_row`)."""
         self._kargs = (
             *self._kp,
             self._bits,
@@ -459,7 +468,7 @@ class Simulator:
             self._cmd,
             self._wind,
             self._ext,
-            self._record.rows,
+            self._krow,
         )
 
     # ------------------------------------------------------------------ model set-up
@@ -670,22 +679,21 @@ class Simulator:
             self._complete_flow(k)
         if k >= rec.capacity:
             rec.reserve(1)
-        if self._kargs[-1] is not rec.rows:  # the record grew (here or in run)
-            self._bind_kernel_args()
         if self._exact_rotor:
             state = self._kargs[4:]
-            args = (*state, k, self._xfrc_rows)
+            args = (*state, 0, self._xfrc_rows)
             bits = _exact_rotor_pass(self.vehicle, self._kp, self._bits, self.dt, args)
             n_clamped = kernel_mod.step_dynamics(*self._kp, bits, self.dt, *args)
         else:
-            n_clamped = kernel_mod.step_dynamics(*self._kargs, k, self._xfrc_rows)
+            n_clamped = kernel_mod.step_dynamics(*self._kargs, 0, self._xfrc_rows)
         if n_clamped < 0:
             raise ValidationError(f"Simulator.step: command needs 4 finite values, got {command!r}")
         self.n_rotor_clamped += n_clamped
-        mujoco.mj_step(self.model, self.data)
         r = rec.rows[k]
-        r[rec.qacc_slice] = self._qacc
-        r[rec.c_on_ground] = 1.0 if self.data.ncon > 0 else 0.0
+        kernel_mod.record_row(self._krow[0], r, kernel_mod.RECORD_COLUMNS, True)
+        mujoco.mj_step(self.model, self.data)
+        r[kernel_mod.R_QACC : kernel_mod.R_QACC + 6] = self._qacc
+        r[kernel_mod.R_ON_GROUND] = 1.0 if self.data.ncon > 0 else 0.0
         rec.n = k + 1
         self._flow_done = k + 1
         self._step_index += 1
@@ -713,7 +721,7 @@ class Simulator:
             wind_t, wind_series = _NO_WIND_T, _NO_WIND_SERIES
         return loop.physics_args(
             self, self._qpos_rows, self._qvel_rows, self._qacc[None, :], self._xfrc_rows, wind_t,
-            wind_series, _ORIGIN_1, rec.rows, rec.n, rec.c_qacc,
+            wind_series, _ORIGIN_1, rec.records, rec.n,
         )  # fmt: skip
 
     def _complete_flow(self, stop: int) -> None:
@@ -731,15 +739,11 @@ class Simulator:
         self._record.n += n_steps
         self._step_index += n_steps
         self.n_rotor_clamped += n_clamped
-        if self._kargs[-1] is not self._record.rows:
-            self._bind_kernel_args()
 
     def reserve(self, n_steps: int) -> None:
         """Make room in the record for ``n_steps`` more steps at once (a long flight then never
         copies its record while it grows)."""
         self._record.reserve(int(n_steps))
-        if self._seed is not None and self._kargs[-1] is not self._record.rows:
-            self._bind_kernel_args()
 
     def advance(self, commands: np.ndarray) -> None:
         """Step ``len(commands)`` physics steps with the ESC commands (n, 4) in one compiled call
@@ -846,7 +850,7 @@ def truth_from_record(
         "height": np.empty(m),
         "on_ground": np.empty(m, dtype=np.bool_),
     }
-    _truth_rows(record.rows, start, start + m, record.c_qacc, record.c_on_ground, *out.values())
+    _truth_rows(record.rows, start, start + m, *out.values())
     return {
         "t": np.arange(start, start + m) * dt,
         **{k: out[k] for k in list(out)[:8]},
@@ -857,8 +861,8 @@ def truth_from_record(
 
 @core
 def _truth_rows(
-    rows, start, stop, c_qacc, c_on, pos, vel, acc, q, rate, rate_dot, wind, air, flow, baro, cmd,
-    omega, thrust, torque, v_ind, volt, current, soc, height, on_ground,
+    rows, start, stop, pos, vel, acc, q, rate, rate_dot, wind, air, flow, baro, cmd, omega, thrust,
+    torque, v_ind, volt, current, soc, height, on_ground,
 ):  # pragma: no cover - compiled  # fmt: skip
     """The fields of :func:`truth_from_record` for rows ``[start, stop)``, one row at a time."""
     k = kernel_mod
@@ -866,14 +870,16 @@ def _truth_rows(
         row = rows[r]
         i = r - start
         # ENU -> NED: (y, x, -z); FLU -> FRD: (x, -y, -z)
-        pos[i, 0], pos[i, 1], pos[i, 2] = row[k.C_QPOS + 1], row[k.C_QPOS], -row[k.C_QPOS + 2]
-        vel[i, 0], vel[i, 1], vel[i, 2] = row[k.C_QVEL + 1], row[k.C_QVEL], -row[k.C_QVEL + 2]
-        acc[i, 0], acc[i, 1], acc[i, 2] = row[c_qacc + 1], row[c_qacc], -row[c_qacc + 2]
-        rate[i, 0], rate[i, 1], rate[i, 2] = row[k.C_QVEL + 3], -row[k.C_QVEL + 4], -row[k.C_QVEL + 5]
-        rate_dot[i, 0], rate_dot[i, 1], rate_dot[i, 2] = row[c_qacc + 3], -row[c_qacc + 4], -row[c_qacc + 5]
-        wind[i, 0], wind[i, 1], wind[i, 2] = row[k.C_WIND + 1], row[k.C_WIND], -row[k.C_WIND + 2]
-        air[i, 0], air[i, 1], air[i, 2] = row[k.C_AIR], -row[k.C_AIR + 1], -row[k.C_AIR + 2]
-        w, x, y, z = row[k.C_QPOS + 3], row[k.C_QPOS + 4], row[k.C_QPOS + 5], row[k.C_QPOS + 6]
+        pos[i, 0], pos[i, 1], pos[i, 2] = row[k.R_QPOS + 1], row[k.R_QPOS], -row[k.R_QPOS + 2]
+        vel[i, 0], vel[i, 1], vel[i, 2] = row[k.R_QVEL + 1], row[k.R_QVEL], -row[k.R_QVEL + 2]
+        acc[i, 0], acc[i, 1], acc[i, 2] = row[k.R_QACC + 1], row[k.R_QACC], -row[k.R_QACC + 2]
+        rate[i, 0], rate[i, 1], rate[i, 2] = row[k.R_QVEL + 3], -row[k.R_QVEL + 4], -row[k.R_QVEL + 5]
+        rate_dot[i, 0] = row[k.R_QACC + 3]
+        rate_dot[i, 1] = -row[k.R_QACC + 4]
+        rate_dot[i, 2] = -row[k.R_QACC + 5]
+        wind[i, 0], wind[i, 1], wind[i, 2] = row[k.R_WIND + 1], row[k.R_WIND], -row[k.R_WIND + 2]
+        air[i, 0], air[i, 1], air[i, 2] = row[k.R_AIR], -row[k.R_AIR + 1], -row[k.R_AIR + 2]
+        w, x, y, z = row[k.R_QPOS + 3], row[k.R_QPOS + 4], row[k.R_QPOS + 5], row[k.R_QPOS + 6]
         q0 = -(w + z)
         s = _SQRT_HALF if q0 >= 0.0 else -_SQRT_HALF
         q[i, 0] = q0 * s
@@ -881,20 +887,20 @@ def _truth_rows(
         q[i, 2] = (y - x) * s
         q[i, 3] = (z - w) * s
         for j in range(flow.shape[1]):
-            c = k.C_FLOW + 3 * j
+            c = k.R_FLOW + 3 * j
             flow[i, j, 0], flow[i, j, 1], flow[i, j, 2] = row[c], -row[c + 1], -row[c + 2]
         for m in range(4):
-            cmd[i, m] = row[k.C_CMD + m]
-            omega[i, m] = row[k.C_OMEGA + m]
-            thrust[i, m] = row[k.C_THRUST + m]
-            torque[i, m] = row[k.C_TORQUE + m]
-            v_ind[i, m] = row[k.C_VIND + m]
-        baro[i] = row[k.C_BARO]
-        volt[i] = row[k.C_VOLT]
-        current[i] = row[k.C_IBAT]
-        soc[i] = row[k.C_SOC]
-        height[i] = row[k.C_QPOS + 2]
-        on_ground[i] = row[c_on] > 0.5
+            cmd[i, m] = row[k.R_CMD + m]
+            omega[i, m] = row[k.R_OMEGA + m]
+            thrust[i, m] = row[k.R_THRUST + m]
+            torque[i, m] = row[k.R_TORQUE + m]
+            v_ind[i, m] = row[k.R_VIND + m]
+        baro[i] = row[k.R_BARO]
+        volt[i] = row[k.R_VOLT]
+        current[i] = row[k.R_IBAT]
+        soc[i] = row[k.R_SOC]
+        height[i] = row[k.R_QPOS + 2]
+        on_ground[i] = row[k.R_ON_GROUND] > 0.5
 
 
 _NO_WIND_T = np.zeros(1)
