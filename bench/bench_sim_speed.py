@@ -7,7 +7,9 @@ In one run, with ``time.perf_counter`` (best of ``--repeats``):
     motor lag, battery sag), hovering with the trim command at 2 m: microseconds per step and the
     real-time factor at the physics rate (1 kHz);
 (b) the baseline: a bare ``mujoco.mj_step`` loop on the same compiled model, same count, and the
-    ratio (a) / (b);
+    ratio (a) / (b); and the same loop with MuJoCo's profiler timers off
+    (:func:`sim.loop.profiler_timers_off`), as the compiled loop runs and as every floor below is
+    measured;
 (c) :func:`sim.kernel.step_dynamics` alone (no Python around it but the call) for N = 1 and
     N = 64 vehicles per call, per vehicle-step, with the split of its cost obtained by switching
     parts off (induced flow; the rotor table) in the same run.
@@ -50,6 +52,7 @@ import mujoco
 import numpy as np
 
 from sim import kernel
+from sim import loop as loop_mod
 from sim.simulator import EffectFlags, Simulator, quat_to_matrix
 from sim.trim import hover_speed, hover_trim
 from sim.vehicle import SimConfig, load_vehicle
@@ -125,6 +128,8 @@ def main() -> None:
             mujoco.mj_step(model, data)
 
     t_bare = _best(run_bare, reps)
+    with loop_mod.profiler_timers_off():
+        t_bare_quiet = _best(run_bare, reps)
 
     # the kernel alone
     kp = kernel.kernel_params(vehicle)
@@ -162,6 +167,10 @@ def main() -> None:
         f"  (b) bare mujoco.mj_step     {bare_us:8.2f} us/step   "
         f"real-time factor {config.dt / (t_bare / n):8.1f}x"
     )
+    print(
+        f"      the same with MuJoCo's profiler timers off (as the compiled loop runs): "
+        f"{t_bare_quiet / n * us:5.2f} us/step"
+    )
     print(f"      ratio (a) / (b)         {step_us / bare_us:8.2f}")
     print("  (c) kernel step_dynamics alone, per vehicle-step:")
     for n_veh in (1, 64):
@@ -188,7 +197,8 @@ def main() -> None:
         f"ratio to bare mj_step {d['us'] / bare_us:6.1f}"
     )
     print(
-        f"      bare mj_step replaying this flight's forces (its contacts included, no Python): "
+        f"      bare mj_step replaying this flight's forces (its contacts included, no Python, "
+        "profiler timers off as in the loop): "
         f"{d['replay_us']:5.2f} us/step, real-time factor {1e3 / d['replay_us'] * config.dt * 1e3:6.1f}x; "
         f"ratio (d) / replay {d['us'] / d['replay_us']:5.2f}"
     )
@@ -304,9 +314,10 @@ def _replay_floor(config: SimConfig, script, seed: int, truth, repeats: int) -> 
     for _ in range(max(repeats, 1) + 1):  # the first call compiles
         sim.reset(**start_state)
         d = sim.data
-        t0 = time.perf_counter()
-        replay(loop.mujoco_function("mj_step"), sim.model._address, d._address, sim._xfrc_rows[0], xfrc)  # noqa: SLF001
-        best = min(best, time.perf_counter() - t0)
+        with loop.profiler_timers_off():
+            t0 = time.perf_counter()
+            replay(loop.mujoco_function("mj_step"), sim.model._address, d._address, sim._xfrc_rows[0], xfrc)  # noqa: SLF001
+            best = min(best, time.perf_counter() - t0)
     return best / xfrc.shape[0]
 
 
@@ -337,7 +348,8 @@ def batch_flights(config: SimConfig, size: int, plan_s: float, first_seed: int =
 
 def batch_floor(config: SimConfig, size: int, steps: int) -> dict:
     """Microseconds per vehicle-step of a bare ``mujoco.mj_step`` loop on the batch model: every
-    vehicle held in the air (gravity off, no contact) and every vehicle resting on its feet."""
+    vehicle held in the air (gravity off, no contact) and every vehicle resting on its feet
+    (MuJoCo's profiler timers off, as in the compiled loop)."""
     from sim.batch import BatchSimulator
 
     batch = BatchSimulator(config, size)
@@ -357,7 +369,8 @@ def batch_floor(config: SimConfig, size: int, steps: int) -> dict:
             for _ in range(calls):
                 mujoco.mj_step(m, d)
 
-        out[label] = _best(run, 3) / (calls * size) * 1e6
+        with loop_mod.profiler_timers_off():
+            out[label] = _best(run, 3) / (calls * size) * 1e6
         m.opt.gravity[:] = g
     return out
 
