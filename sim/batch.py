@@ -261,21 +261,29 @@ class BatchSimulator:
         self.n_rotor_clamped += n_clamped
 
     # ------------------------------------------------------------------ output
-    def _record(self, i: int, n_steps: int | None = None) -> _Record:
-        if not 0 <= i < self.n:
-            raise ValidationError(f"BatchSimulator: vehicle {i} out of range 0..{self.n - 1}")
-        if self._flow_done < self._n_rec:
+    def complete_flow(self, stop: int | None = None) -> None:
+        """Fill in every vehicle's induced flow up to step ``stop`` (default: every step recorded;
+        :func:`sim.loop.fill_flow`, which the loop leaves for later). Another thread may do this
+        for steps already booked while the loop flies the next ones."""
+        stop = self._n_rec if stop is None else min(int(stop), self._n_rec)
+        if self._flow_done < stop:
             from . import loop
 
             for j in range(self.n):
-                loop.fill_flow_rows(self, self._records[j], self._flow_done, self._n_rec)
-            self._flow_done = self._n_rec
+                loop.fill_flow_rows(self, self._records[j], self._flow_done, stop)
+            self._flow_done = stop
+
+    def _record(self, i: int, n_steps: int | None = None) -> _Record:
+        if not 0 <= i < self.n:
+            raise ValidationError(f"BatchSimulator: vehicle {i} out of range 0..{self.n - 1}")
         n = self._n_rec if n_steps is None else min(int(n_steps), self._n_rec)
+        self.complete_flow(n)
         return _Record.wrap(self._records[i, : self._n_rec], n, self._n_anem)
 
-    def truth_arrays(self, i: int, n_steps: int | None = None) -> dict[str, np.ndarray]:
-        """Vehicle ``i``'s truth fields (NED / FRD, relative to its origin), its first ``n_steps``."""
-        return truth_from_record(self._record(i, n_steps), 0, self.dt, self.vehicle.rho)
+    def truth_arrays(self, i: int, n_steps: int | None = None, start: int = 0) -> dict[str, np.ndarray]:
+        """Vehicle ``i``'s truth fields (NED / FRD, relative to its origin), of its steps
+        ``start, ..., n_steps - 1`` (default: from the first to the last recorded)."""
+        return truth_from_record(self._record(i, n_steps), start, self.dt, self.vehicle.rho)
 
     def truth_stream(self, i: int, n_steps: int | None = None) -> Stream:
         """Vehicle ``i``'s ``truth`` stream (its first ``n_steps`` steps; default all)."""

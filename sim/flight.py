@@ -149,6 +149,15 @@ def _feed_sensors(suite: SensorSuiteModel, sim, start: int, stop: int) -> None:
     suite.feed(sim.truth_arrays(start, stop))
 
 
+def _feed_batch_sensors(batch, suites: list, start: int, stop: int, n_total: list[int]) -> None:
+    """Steps ``[start, stop)`` of every vehicle of ``batch`` to its suite (each up to its own end)."""
+    batch.complete_flow(stop)
+    for i, suite in enumerate(suites):
+        end = min(stop, n_total[i])
+        if end > start:
+            suite.feed(batch.truth_arrays(i, end, start))
+
+
 def flight_from_truth(
     truth: Stream,
     sim_metadata: dict,
@@ -207,6 +216,7 @@ def fly_batch(
     metadata: list[dict] | None = None,
     chunk_s: float = 1.0,
     with_sensors: bool = True,
+    overlap_sensors: bool = True,
 ) -> list[Flight]:
     """Fly ``scripts`` together, one vehicle each, in one MuJoCo model (:mod:`sim.batch`).
 
@@ -214,6 +224,8 @@ def fly_batch(
     and the seeds of :func:`flight_seeds`, so the estimate errors and the sensor noise are those of
     the single flight; the physics agree to rounding (see :mod:`sim.batch`). Returns the flights in
     order, each with every stream (``with_sensors=False`` leaves the sensors out, for timing).
+    ``overlap_sensors`` as in :func:`fly`: the streams are produced in a worker thread while the
+    loop flies (``False``: in bulk afterwards); the same numbers either way.
     """
     from . import loop
     from .batch import BatchSimulator
@@ -253,21 +265,35 @@ def fly_batch(
     flags = np.zeros((n, 3))
     modes = np.zeros((n, n_max), dtype=np.int32)
     chunk = max(int(round(chunk_s / dt)), 1)
+    # as in fly(): a worker thread fills in the flow and feeds each vehicle's streaming sensor
+    # suite (the same numbers as the bulk suite) while the compiled loop flies the next stretch
+    suites = [SensorSuiteModel(sensors, seed=s[1]) for s in sub] if with_sensors and overlap_sensors else None
+    sensor_chunk = max(int(round(SENSOR_CHUNK_S / dt)), 1)
     k = 0
-    while k < n_max:
-        m = min(chunk, n_max - k)
-        errors = np.stack([c.errors(m) for c in inputs])
-        control = (
-            cblob, cstate, est_state, inputs[0].delay, inputs[0].hold, errors, tables, 0.0,
-            1.0 / SETPOINT_HZ, events, flags, modes[:, k : k + m],
-        )  # fmt: skip
-        r = loop.run_controlled(batch.loop_physics(m), k, m, control)
-        if r < 0:
-            raise FloatingPointError(f"fly_batch: non-finite command at step {k - r - 1}")
-        batch._advanced(m, r)  # noqa: SLF001 - the batch's own loop booking
-        k += m
-        if progress is not None:
-            progress(k * dt)
+    fed = 0
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        pending = None
+        while k < n_max:
+            m = min(chunk, n_max - k)
+            errors = np.stack([c.errors(m) for c in inputs])
+            control = (
+                cblob, cstate, est_state, inputs[0].delay, inputs[0].hold, errors, tables, 0.0,
+                1.0 / SETPOINT_HZ, events, flags, modes[:, k : k + m],
+            )  # fmt: skip
+            r = loop.run_controlled(batch.loop_physics(m), k, m, control)
+            if r < 0:
+                raise FloatingPointError(f"fly_batch: non-finite command at step {k - r - 1}")
+            batch._advanced(m, r)  # noqa: SLF001 - the batch's own loop booking
+            k += m
+            if suites is not None and (k - fed >= sensor_chunk or k >= n_max):
+                if pending is not None:
+                    pending.result()
+                pending = pool.submit(_feed_batch_sensors, batch, suites, fed, k, n_total)
+                fed = k
+            if progress is not None:
+                progress(k * dt)
+        if pending is not None:
+            pending.result()
     flights = []
     for i, script in enumerate(scripts):
         truth = batch.truth_stream(i, n_total[i])
@@ -275,8 +301,9 @@ def fly_batch(
         meta["seed"] = sub[i][0]
         if with_sensors:
             f = flight_from_truth(
-                truth, meta, sensors, sub[i][1], modes[i, : n_total[i]], estimator, "position"
-            )
+                truth, meta, sensors, sub[i][1], modes[i, : n_total[i]], estimator, "position",
+                streams=suites[i].streams() if suites is not None else None,
+            )  # fmt: skip
         else:
             f = Flight([truth], meta)
         meta = dict(f.metadata)

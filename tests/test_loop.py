@@ -201,6 +201,24 @@ def test_fly_batch_matches_fly():
         np.testing.assert_allclose(fb["imu"]["accel"][:100], fa["imu"]["accel"][:100], atol=1e-6)
 
 
+def test_fly_batch_sensors_while_flying_equal_bulk():
+    """fly_batch feeds each vehicle's streaming suite in a worker thread while the loop flies
+    (flights of different lengths, several stretches each); every stream equals the bulk suite."""
+    from sim.flight import SENSOR_CHUNK_S, fly_batch
+    from sim.pilots import FlightScript, ManualPilot
+
+    scripts = [FlightScript(ManualPilot(7, duration=2.0)), FlightScript(ManualPilot(8, duration=6.0))]
+    assert scripts[0].total_duration > 2 * SENSOR_CHUNK_S
+    a = fly_batch(scripts, seeds=[3, 4])
+    b = fly_batch(scripts, seeds=[3, 4], overlap_sensors=False)
+    for fa, fb in zip(a, b, strict=True):
+        assert set(fa.streams) == set(fb.streams) and len(fa.streams) >= 10
+        for name in fa.streams:
+            for field in fa[name].fields:
+                np.testing.assert_array_equal(fa[name][field], fb[name][field], err_msg=f"{name}.{field}")
+    assert len(a[0]["truth"]) < len(a[1]["truth"])
+
+
 def test_fly_produces_the_bulk_sensor_streams_while_flying():
     """fly() feeds the streaming sensor suite stretch by stretch in a worker thread during the
     flight; every stream equals the bulk suite run afterwards on the same truth and seed."""
