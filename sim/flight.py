@@ -6,8 +6,10 @@ takes off to the plan's start at its takeoff time, the plan's setpoints (positio
 acceleration feed-forward, yaw) are followed, the land request is sent at the script's land time,
 and the controller lands, detects the landing and disarms; the flight runs until the script's end,
 on the floor. The PX4-style controller is fed by the estimate model of :mod:`sim.estimates`, never
-by truth. The sensor streams are then produced in bulk from the recorded truth (the streaming and
-bulk sensor models give identical numbers, so nothing is lost by not streaming them in the loop).
+by truth. The sensor streams are produced from the recorded truth by the streaming sensor suite in
+a worker thread, :data:`SENSOR_CHUNK_S` of truth at a time, while the compiled loop flies on (or
+in bulk afterwards: the streaming and bulk sensor models give identical numbers).
+:func:`fly_batch` flies several scripts at once as the vehicles of one MuJoCo model.
 
 The result is one :class:`~flightlog.Flight` with ``truth``, every sensor stream of DESIGN.md, the
 controller's ``fc_mode`` and ``land_detected`` streams, and metadata recording the vehicle, every

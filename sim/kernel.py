@@ -763,8 +763,8 @@ def step_dynamics(
     soc, v_rc (V), bus voltage (V, an input without :data:`SOLVE_VOLTAGE`), ``command`` (N, 4) ESC
     commands (clipped to 0..1 here), ``wind`` (N, 3) world wind, ``external`` (N, 6) extra force
     and moment in body FRD, ``out`` (>= row0 + N, >= n_columns) the output rows, vehicle ``i``
-    writing row ``row0 + i`` (a recording buffer), ``xfrc`` (N, 6) the world
-    force and moment to apply (MuJoCo's ``xfrc_applied`` row).
+    writing row ``row0 + i`` (the loops pass a scratch array and keep :data:`RECORDED`),
+    ``xfrc`` (N, 6) the world force and moment to apply (MuJoCo's ``xfrc_applied`` row).
 
     Returns the number of rotor samples clamped to the table's grid, or -1 (and writes nothing)
     when a command is not finite.

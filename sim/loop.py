@@ -30,7 +30,7 @@ records ``rec`` (N, capacity, width) hold one contiguous record per vehicle: row
 ``i`` is its step ``k``, the kernel columns of :data:`sim.kernel.RECORDED`, then ``qacc``, the
 contact flag, the barometer disturbance and the anemometer flow (offsets ``sim.kernel.R_*``). The
 kernel writes its full rows into a scratch array each step; only the recorded columns are kept
-(about 0.45 of the kernel row: a long flight's record is that much smaller).
+(68 columns against the kernel row's 128 with four anemometers).
 """
 
 from __future__ import annotations
