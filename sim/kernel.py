@@ -158,13 +158,18 @@ COLUMNS: tuple[tuple[str, int], ...] = (
     ("v_rc_next", 1),
     ("xfrc", 6),  # world-frame force and moment for xfrc_applied (with the external wrench)
 )
-OFFSETS: dict[str, int] = {}
-_o = 0
-for _name, _w in COLUMNS:
-    OFFSETS[_name] = _o
-    _o += _w
-C_FLOW = _o  # the induced flow (A, 3), row-major
-del _o, _name, _w
+
+
+def _layout(columns) -> tuple[dict[str, int], int]:
+    """The offset of each ``(name, width)`` laid end to end, and the total width."""
+    offsets, o = {}, 0
+    for name, width in columns:
+        offsets[name] = o
+        o += width
+    return offsets, o
+
+
+OFFSETS, C_FLOW = _layout(COLUMNS)  # C_FLOW: the induced flow (A, 3), row-major, last
 
 C_QPOS = OFFSETS["qpos"]
 C_QVEL = OFFSETS["qvel"]
@@ -230,16 +235,10 @@ RECORD_COLUMNS = np.array(
     [OFFSETS[name] + j for name in RECORDED for j in range(_WIDTH[name])], dtype=np.int64
 )
 RECORD_COLUMNS.setflags(write=False)
-R_OFFSETS: dict[str, int] = {}
-_o = 0
-for _name in RECORDED:
-    R_OFFSETS[_name] = _o
-    _o += _WIDTH[_name]
-R_QACC = _o
-R_ON_GROUND = _o + 6
-R_BARO = _o + 7
-R_FLOW = _o + 8
-del _o, _name
+R_OFFSETS, R_QACC = _layout((name, _WIDTH[name]) for name in RECORDED)
+R_ON_GROUND = R_QACC + 6
+R_BARO = R_QACC + 7
+R_FLOW = R_QACC + 8
 R_QPOS = R_OFFSETS["qpos"]
 R_QVEL = R_OFFSETS["qvel"]
 R_CMD = R_OFFSETS["command"]

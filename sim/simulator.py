@@ -334,12 +334,8 @@ class _Record:
 
     def _set(self, records: np.ndarray) -> None:
         self.records = records
-        self.rows = records[0]
-        self.capacity = self.rows.shape[0]
-        self._views(self.rows)
-
-    def _views(self, rows: np.ndarray) -> None:
-        cap = rows.shape[0]
+        self.rows = rows = records[0]
+        self.capacity = cap = rows.shape[0]
         buf: dict[str, np.ndarray] = {}
         for key, (o, trailing) in self.FIELDS.items():
             if trailing:
@@ -355,10 +351,7 @@ class _Record:
         rec = cls.__new__(cls)
         rec._layout(n_anem)
         rec.n = n
-        rec.records = rows[None]
-        rec.rows = rows
-        rec.capacity = rows.shape[0]
-        rec._views(rows)
+        rec._set(rows[None])
         return rec
 
     def _layout(self, n_anem: int) -> None:
@@ -824,8 +817,8 @@ def truth_from_record(
 
     One compiled pass over the record's rows (:func:`_truth_rows`) writes every field: the rows
     are wide (every kernel column), so reading them once instead of once per field is what keeps
-    this cheap. The frame changes are sign flips and swaps, and the attitude that of
-    :func:`_q_ned_frd_rows`, the same arithmetic."""
+    this cheap. The frame changes are sign flips and swaps, and the attitude the closed form of
+    :func:`_q_ned_frd_fast`."""
     n = record.n if stop is None else min(int(stop), record.n)
     m = max(n - start, 0)
     out = {
@@ -913,20 +906,6 @@ def _q_ned_frd_fast(w: float, x: float, y: float, z: float) -> np.ndarray:
     qw, qx, qy, qz = -(w + z), -(x + y), y - x, z - w
     k = _SQRT_HALF if qw >= 0.0 else -_SQRT_HALF
     return np.array([qw * k, qx * k, qy * k, qz * k])
-
-
-def _q_ned_frd_rows(q: np.ndarray) -> np.ndarray:
-    """:func:`_q_ned_frd_fast` of every row of ``q`` (n, 4) (MuJoCo keeps them unit): the same
-    attitudes as :func:`flightlog.frames.q_ned_frd_from_q_enu_flu`, to rounding, without building
-    scipy rotations (which cost more than the rest of the truth conversion)."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    out = np.empty((q.shape[0], 4))
-    out[:, 0] = -(w + z)
-    out[:, 1] = -(x + y)
-    out[:, 2] = y - x
-    out[:, 3] = z - w
-    out *= np.where(out[:, 0] >= 0.0, _SQRT_HALF, -_SQRT_HALF)[:, None]
-    return out
 
 
 def _software_version() -> str:

@@ -256,12 +256,20 @@ def test_setpoint_table_and_batch_inputs_are_checked():
         fly_batch([FlightScript(Hover(duration=1.0))], seeds=[1, 2])
 
 
+def _q_ned_frd_rows(q: np.ndarray) -> np.ndarray:
+    """The closed-form FLU/ENU -> FRD/NED attitude of every row of ``q`` in numpy (w >= 0)."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    out = np.column_stack([-(w + z), -(x + y), y - x, z - w])
+    out *= np.where(out[:, 0] >= 0.0, np.sqrt(0.5), -np.sqrt(0.5))[:, None]
+    return out
+
+
 def test_truth_from_record_is_the_frame_conversions():
     """The one-pass compiled truth conversion equals the flightlog.frames conversions of the
     recorded columns, bit for bit (the attitude to rounding against the scipy-based one), for
     the whole record and for a tail."""
     from flightlog.frames import frd_from_flu, ned_from_enu, q_ned_frd_from_q_enu_flu
-    from sim.simulator import _q_ned_frd_rows, truth_from_record
+    from sim.simulator import truth_from_record
 
     config = SimConfig()
     sim = Simulator(config)
