@@ -45,7 +45,6 @@ import functools
 import math
 
 import numpy as np
-from numba import njit
 
 from .effects import battery as battery_fx
 from .effects import drag as drag_fx
@@ -64,7 +63,7 @@ from .effects.motor import (
     motor_step_core,
     reaction_torque_core,
 )
-from .jit import core
+from .jit import core, jit
 
 __all__ = [
     "ADVANCE",
@@ -386,13 +385,13 @@ def kernel_params(vehicle) -> tuple[np.ndarray, np.ndarray]:
     return blob, offsets
 
 
-@njit(cache=True, nogil=True, inline="always")
+@jit(inline="always")
 def _part(blob, offsets, i):  # pragma: no cover - compiled
     return blob[offsets[2 * i] : offsets[2 * i + 1]]
 
 
 # ------------------------------------------------------------------ the kernel
-@njit(cache=True, nogil=True)
+@jit
 def unpack(blob, offsets):  # pragma: no cover - compiled
     """The parts of a :func:`kernel_params` blob as a tuple of views, in the order of
     :data:`PARTS` (the positions and the flow geometry reshaped), for :func:`step_parts`."""
@@ -437,7 +436,7 @@ def unpack(blob, offsets):  # pragma: no cover - compiled
     )
 
 
-@njit(cache=True, nogil=True)
+@jit
 def work_size(n_anem):  # pragma: no cover - compiled
     """Length of the scratch array :func:`step_parts` needs for ``n_anem`` anemometers."""
     return 69 + 3 * n_anem + 4 * (n_anem + 10)
@@ -749,7 +748,7 @@ def step_parts(
 
 
 # ------------------------------------------------------------------ the kernel
-@njit(cache=True, nogil=True)
+@jit
 def step_dynamics(
     blob, offsets, flags, dt, qpos, rot_wb, qvel, vstate, command, wind, external, out, row0, xfrc
 ):  # pragma: no cover - compiled

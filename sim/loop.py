@@ -45,7 +45,7 @@ import threading
 
 import numpy as np
 from llvmlite import ir
-from numba import njit, types
+from numba import types
 from numba.extending import intrinsic
 
 from flightlog.errors import ValidationError
@@ -54,7 +54,7 @@ from . import kernel as kernel_mod
 from .control.core import REQ_ARM, REQ_LAND, REQ_TAKEOFF, controller_step, request
 from .effects.wind import wind_at_core
 from .estimates import estimate_core
-from .jit import core
+from .jit import core, jit
 
 __all__ = [
     "MODE_FLIGHT",
@@ -223,7 +223,7 @@ def _physics_step(
     return n_clamped
 
 
-@njit(cache=True, nogil=True)
+@jit
 def fill_flow(fn_q2m, blob, offsets, bits, rows, start, stop):  # pragma: no cover - compiled
     """The induced flow and barometer disturbance of the recorded rows ``[start, stop)``
     (:func:`sim.kernel.flow_into_row` on each row's induced velocities, air velocity, height and
@@ -282,7 +282,7 @@ def _truth_frd(qpos, qvel, i, origin, out):  # pragma: no cover - compiled
     out[12] = -qvel[i, 5]
 
 
-@njit(cache=True, nogil=True)
+@jit
 def _run(physics, k0, n_steps, commands, control, controlled):  # pragma: no cover - compiled
     """The loop of :func:`run_commands` (``controlled`` false: the ``commands`` are applied) and
     of :func:`run_controlled` (``controlled`` true: the ``control`` of each vehicle flies it)."""
@@ -370,7 +370,7 @@ def run_commands(physics, k0, commands) -> int:
         return _run_commands(physics, k0, commands)
 
 
-@njit(cache=True, nogil=True)
+@jit
 def _run_commands(physics, k0, commands):  # pragma: no cover - compiled
     no_control = (
         np.zeros(1), np.zeros((1, 1)), np.zeros((1, 1)), 0, 1, np.zeros((1, 1, 1)),
@@ -396,7 +396,7 @@ def run_controlled(physics, k0, n_steps, control) -> int:
         return _run_controlled(physics, k0, n_steps, control)
 
 
-@njit(cache=True, nogil=True)
+@jit
 def _run_controlled(physics, k0, n_steps, control):  # pragma: no cover - compiled
     return _run(physics, k0, n_steps, np.zeros((0, 1, 4)), control, True)
 

@@ -46,7 +46,7 @@ ALLOCATING = {
 
 def _is_core(dec: ast.expr) -> bool:
     text = ast.unparse(dec)
-    return text in ("core", "njit(**_JIT)") or text.startswith("core(")
+    return text == "core" or text.startswith("core(")
 
 
 def _cores() -> list[tuple[str, ast.FunctionDef]]:
@@ -119,3 +119,35 @@ def test_interp_core_is_numpy_interp():
     x = np.concatenate([rng.uniform(-0.2, 1.2, 500), xp, [0.0, 1.0]])
     got = np.array([interp_core(v, xp, fp) for v in x])
     np.testing.assert_array_equal(got, np.interp(x, xp, fp))
+
+
+def test_an_edit_anywhere_in_the_package_refreshes_the_disk_cache(tmp_path):
+    """A cached function calling into another file picks up an edit of that file (numba's own
+    stamp covers only the defining file, so its cache would keep the old callee), and a second
+    run with nothing edited loads from the cache."""
+    import os
+    import subprocess
+    import sys
+
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "callee.py").write_text("from sim.jit import core\nK = 1.0\n\n@core\ndef f(x):\n    return x + K\n")
+    (pkg / "caller.py").write_text(
+        "from sim.jit import jit\nfrom .callee import f\n\n@jit\ndef g(x):\n    return f(x) * 2.0\n"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
+    env.pop("NUMBA_CACHE_DIR", None)
+    probe = "import pkg.caller as c; print(c.g(1.0), sum(c.g.stats.cache_hits.values()))"
+
+    def run() -> tuple[float, int]:
+        out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True)
+        value, hits = out.stdout.split()
+        return float(value), int(hits)
+
+    assert run() == (4.0, 0)  # compiled and written to pkg/__pycache__
+    assert run() == (4.0, 1)  # loaded from the cache
+    assert list((pkg / "__pycache__").glob("caller.g-*.nbi"))
+    (pkg / "callee.py").write_text((pkg / "callee.py").read_text().replace("K = 1.0", "K = 2.0"))
+    assert run() == (6.0, 0)  # the caller's file is unchanged, yet it was compiled again
+    assert run() == (6.0, 1)

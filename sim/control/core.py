@@ -44,7 +44,7 @@ setpoints, collective, saturation flags, ESC commands), the request queue (:data
 slots of (kind, value); when full the oldest request is dropped), the :class:`ControllerStatus`
 snapshot (``S_ST_*``) and the sections at ``S_RATE``, ``S_POS``, ``S_LD``, ``S_HTE``.
 
-All cores are ``@njit(**CORE_OPTIONS, error_model="numpy")``: compiled without reference counting
+All cores are ``@core(error_model="numpy")``: compiled without reference counting
 (:mod:`sim.jit`: they allocate nothing and return no array), division by zero gives inf / NaN as
 numpy does.
 """
@@ -54,11 +54,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from flightlog.errors import ValidationError
 
-from ..jit import CORE_OPTIONS
+from ..jit import core
 
 __all__ = [
     "MAX_ROTORS",
@@ -90,7 +89,7 @@ M_DISARMED, M_IDLE, M_TAKEOFF, M_FLIGHT, M_LANDING, M_LANDED = 0, 1, 2, 3, 4, 5
 REQ_ARM, REQ_TAKEOFF, REQ_LAND, REQ_DISARM, REQ_TAKEOFF_HEIGHT = 1, 2, 3, 4, 5
 N_REQ_SLOTS = 8
 
-_JIT = {**CORE_OPTIONS, "error_model": "numpy"}
+_JIT = {"error_model": "numpy"}
 
 
 def _layout(names):
@@ -127,7 +126,7 @@ def pack_biquad_into(out: np.ndarray, o: int, cutoff_hz: float, sample_hz: float
     out[o + BQ_A1 : o + BQ_A2 + 1] = a
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def biquad_reset(blob, bo, st, so, n, ch, value):  # pragma: no cover - compiled
     st[so + ch] = value
     st[so + n + ch] = value
@@ -135,7 +134,7 @@ def biquad_reset(blob, bo, st, so, n, ch, value):  # pragma: no cover - compiled
     st[so + 3 * n + ch] = value
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def biquad_step(blob, bo, st, so, n, ch, x):  # pragma: no cover - compiled
     """One sample of channel ``ch`` (of ``n``) through the filter; returns the output."""
     if blob[bo + BQ_EN] == 0.0:
@@ -153,20 +152,20 @@ def biquad_step(blob, bo, st, so, n, ch, x):  # pragma: no cover - compiled
     return y
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def biquad_apply(blob, bo, st, so, n, x, out):  # pragma: no cover - compiled
     for ch in range(n):
         out[ch] = biquad_step(blob, bo, st, so, n, ch, x[ch])
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def biquad_reset_all(blob, bo, st, so, n, value):  # pragma: no cover - compiled
     for ch in range(n):
         biquad_reset(blob, bo, st, so, n, ch, value[ch])
 
 
 # ------------------------------------------------------------------------------------------ quaternions
-@njit(**_JIT)
+@core(**_JIT)
 def qmul(aw, ax, ay, az, bw, bx, by, bz):  # pragma: no cover - compiled
     return (
         aw * bw - ax * bx - ay * by - az * bz,
@@ -176,13 +175,13 @@ def qmul(aw, ax, ay, az, bw, bx, by, bz):  # pragma: no cover - compiled
     )
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def yaw_core(w, x, y, z):  # pragma: no cover - compiled
     """Yaw (rad, ZYX Euler about NED down) of a body->NED quaternion."""
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def q_from_rotmat_core(r00, r01, r02, r10, r11, r12, r20, r21, r22):  # pragma: no cover - compiled
     """Unit quaternion (w >= 0) of a rotation matrix (Shepperd's method)."""
     tr = r00 + r11 + r22
@@ -205,7 +204,7 @@ def q_from_rotmat_core(r00, r01, r02, r10, r11, r12, r20, r21, r22):  # pragma: 
     return -w, -x, -y, -z
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def thrust_to_attitude_core(tx, ty, tz, yaw):  # pragma: no cover - compiled
     """(qw, qx, qy, qz, |T|): attitude setpoint and collective of a thrust vector and yaw."""
     norm = math.sqrt(tx * tx + ty * ty + tz * tz)
@@ -248,13 +247,13 @@ def pack_attitude_into(out: np.ndarray, o: int, p) -> None:
     )
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def _ez(w, x, y, z):  # pragma: no cover - compiled
     """Body z axis in the inertial frame (third column of R(q))."""
     return 2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def attitude_core(blob, bo, qw, qx, qy, qz, dw, dx, dy, dz, yaw_rate_ff):  # pragma: no cover - compiled
     """Body-rate setpoint (rad/s, FRD) driving q towards q_sp (attitude.py docstring)."""
     yaw_w = blob[bo + AB_YAW_W]
@@ -339,13 +338,13 @@ def pack_rate_into(out: np.ndarray, o: int, p, rate_hz: float) -> None:
     pack_biquad_into(out, o + RB_DF, p.dgyro_cutoff_hz, rate_hz)
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def rate_reset_integral(st, so):  # pragma: no cover - compiled
     for j in range(3):
         st[so + RS_INT + j] = 0.0
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def rate_core(
     blob, bo, st, so, spx, spy, spz, gx, gy, gz, landed, sp0, sp1, sp2, sn0, sn1, sn2
 ):  # pragma: no cover - compiled
@@ -407,7 +406,7 @@ def pack_mixer_into(out: np.ndarray, o: int, allocation: np.ndarray, airmode: bo
     out[o + MB_ALLOC : o + MB_ALLOC + 4 * n] = a.reshape(-1)
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def mix_core(blob, bo, tau_r, tau_p, tau_y, thrust, out, oo, flags, fo):  # pragma: no cover - compiled
     """Per-motor thrust u in [0, 1] into ``out[oo:oo+n]``; flags[fo:fo+4] / [fo+4:fo+8] = sat_pos / sat_neg.
 
@@ -501,14 +500,14 @@ def mix_core(blob, bo, tau_r, tau_p, tau_y, thrust, out, oo, flags, fo):  # prag
         out[oo + i] = min(max(v, 0.0), 1.0)
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def command_core(u, f):  # pragma: no cover - compiled
     """ESC command c in [0, 1] giving normalised thrust u under u = (1 - f) c + f c^2."""
     u = min(max(u, 0.0), 1.0)
     return 2.0 * u / ((1.0 - f) + math.sqrt((1.0 - f) ** 2 + 4.0 * f * u) + 1e-300)
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def command_batch(u, f, out):  # pragma: no cover - compiled
     for i in range(u.size):
         out[i] = command_core(u[i], f)
@@ -571,7 +570,7 @@ def pack_position_into(out: np.ndarray, o: int, p) -> None:
     )
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def position_init(blob, bo, st, so, hover):  # pragma: no cover - compiled
     for j in range(PS_N):
         st[so + j] = 0.0
@@ -580,13 +579,13 @@ def position_init(blob, bo, st, so, hover):  # pragma: no cover - compiled
     st[so + PS_THR + 2] = -blob[bo + PB_H0]
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def position_reset_integral(st, so):  # pragma: no cover - compiled
     for j in range(3):
         st[so + PS_INT + j] = 0.0
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def update_hover_thrust_core(st, so, new_hover):  # pragma: no cover - compiled
     """Change h keeping the vertical thrust continuous (integrator shift, position.py docstring)."""
     if new_hover > 1e-6:
@@ -595,7 +594,7 @@ def update_hover_thrust_core(st, so, new_hover):  # pragma: no cover - compiled
         st[so + PS_HOVER] = new_hover
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def limit_tilt_core(bx, by, bz, wx, wy, wz, max_angle):  # pragma: no cover - compiled
     """Tilt unit vector b back towards unit w so the angle between them is at most ``max_angle``."""
     dot = min(max(bx * wx + by * wy + bz * wz, -1.0), 1.0)
@@ -609,7 +608,7 @@ def limit_tilt_core(bx, by, bz, wx, wy, wz, max_angle):  # pragma: no cover - co
     return c * wx + s * rx / n, c * wy + s * ry / n, c * wz + s * rz / n
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def _constrain_xy(ax, ay, bx, by, max_norm):  # pragma: no cover - compiled
     """``a + s b`` with the largest s in [0, 1] keeping the norm at most ``max_norm`` (a has priority)."""
     tx, ty = ax + bx, ay + by
@@ -629,7 +628,7 @@ def _constrain_xy(ax, ay, bx, by, max_norm):  # pragma: no cover - compiled
     return ax + s * bx, ay + s * by
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def position_core(
     blob,
     bo,
@@ -757,7 +756,7 @@ def pack_hte_into(out: np.ndarray, o: int, p, hover_thrust: float) -> None:
     )
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def hte_init(blob, bo, st, so):  # pragma: no cover - compiled
     st[so + HS_H] = blob[bo + HB_H0]
     st[so + HS_VAR] = blob[bo + HB_VAR0]
@@ -766,7 +765,7 @@ def hte_init(blob, bo, st, so):  # pragma: no cover - compiled
     st[so + HS_RATIO] = 0.0
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def hte_core(blob, bo, st, so, acc_up, thrust_up, dt):  # pragma: no cover - compiled
     """Predict over dt and fuse one vertical acceleration (m/s^2, up positive); returns h."""
     if blob[bo + HB_EN] == 0.0 or dt <= 0:
@@ -812,13 +811,13 @@ def pack_land_detector_into(out: np.ndarray, o: int, p) -> None:
     out[o : o + LB_N] = (p.z_vel_max, p.xy_vel_max, p.rot_max, p.trigger_time / 3.0, p.descent_vz_threshold)
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def land_reset(st, so):  # pragma: no cover - compiled
     for j in range(LS_N):
         st[so + j] = 0.0
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def _hysteresis(st, i, value, dt, delay):  # pragma: no cover - compiled
     """State at st[i], timer at st[i + 1]: true after value held for delay, false at once."""
     if value:
@@ -831,7 +830,7 @@ def _hysteresis(st, i, value, dt, delay):  # pragma: no cover - compiled
     return st[i] != 0.0
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def land_core(
     blob, bo, st, so, dt, vx, vy, vz, wx, wy, thrust, vsp_z, hover, thr_min, hover_valid
 ):  # pragma: no cover - compiled
@@ -857,7 +856,7 @@ def land_core(
 
 
 # ------------------------------------------------------------------------------------------ dividers
-@njit(**_JIT)
+@core(**_JIT)
 def divider_tick(st, i, ratio):  # pragma: no cover - compiled
     """Phase accumulator at st[i]: True when the loop runs this call."""
     if st[i] >= 1.0 - 1e-9:
@@ -1080,7 +1079,7 @@ def pack_controller(params, step_hz: float, hover_thrust: float) -> np.ndarray:
     return b
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def init_state(blob, st):  # pragma: no cover - compiled
     """Reset a state row: DISARMED, integrators and filters zero, hover thrust from the blob."""
     for j in range(N_STATE):
@@ -1099,7 +1098,7 @@ def init_state(blob, st):  # pragma: no cover - compiled
     hte_init(blob, B_HTE, st, S_HTE)
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def request(blob, st, kind, value):  # pragma: no cover - compiled
     """Queue a request (REQ_*; value: takeoff target z (NaN: default height) or height), handled at
     the next step in order. When the queue is full the oldest request is dropped."""
@@ -1114,23 +1113,23 @@ def request(blob, st, kind, value):  # pragma: no cover - compiled
     st[S_NREQ] = n + 1
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def state_mode(st):  # pragma: no cover - compiled
     return int(st[S_MODE])
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def state_hover_thrust(st):  # pragma: no cover - compiled
     return st[S_POS + PS_HOVER]
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def _enter(st, mode):  # pragma: no cover - compiled
     st[S_MODE] = mode
     st[S_MODE_SINCE] = st[S_T]
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def _handle_requests(blob, st, pos, q):  # pragma: no cover - compiled
     for j in range(int(st[S_NREQ])):
         kind = int(st[S_REQ + 2 * j])
@@ -1163,7 +1162,7 @@ def _handle_requests(blob, st, pos, q):  # pragma: no cover - compiled
     st[S_NREQ] = 0.0
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def _finish_status(blob, st, mode, with_outputs):  # pragma: no cover - compiled
     """Snapshot of the ControllerStatus; without outputs the torque, u and collective are zero."""
     st[S_ST_MODE] = mode
@@ -1182,7 +1181,7 @@ def _finish_status(blob, st, mode, with_outputs):  # pragma: no cover - compiled
     st[S_ST_LD] = st[S_LD + LS_LD]
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def _set_attitude_sp(st, tx, ty, tz, yaw):  # pragma: no cover - compiled
     w, x, y, z, norm = thrust_to_attitude_core(tx, ty, tz, yaw)
     st[S_Q_SP] = w
@@ -1192,7 +1191,7 @@ def _set_attitude_sp(st, tx, ty, tz, yaw):  # pragma: no cover - compiled
     st[S_COLL] = norm
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def _position_loop(
     blob, st, mode, pos, vel, q, gyro, sp, has_sp, acc, has_acc, on_ground
 ):  # pragma: no cover
@@ -1350,7 +1349,7 @@ def _position_loop(
     _set_attitude_sp(st, tx, ty, tz, yaw_sp)
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def controller_step_ex(blob, st, pos, vel, q, gyro, sp, has_sp, acc, has_acc, cmd_out):  # pragma: no cover
     """:func:`controller_step` with the options of PX4Controller.step: ``has_sp`` False = no setpoint
     (hold), ``has_acc`` True = ``acc`` is the kinematic acceleration estimate (NED) for the D-term
@@ -1481,7 +1480,7 @@ def controller_step_ex(blob, st, pos, vel, q, gyro, sp, has_sp, acc, has_acc, cm
     return int(st[S_MODE])
 
 
-@njit(**_JIT)
+@core(**_JIT)
 def controller_step(blob, st, pos, vel, q, gyro, sp, cmd_out):  # pragma: no cover - compiled
     """One 1/step_hz step (PX4Controller.step): pos, vel (NED), q (w, x, y, z FRD->NED), gyro (FRD),
     sp (SP_WIDTH,) trajectory setpoint (NaN = not controlled); ESC commands into cmd_out (n_rotors,);

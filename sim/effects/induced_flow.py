@@ -114,11 +114,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from flightlog.errors import ValidationError
 
-from ..jit import core
+from ..jit import core, jit
 from .registry import register_effect
 
 __all__ = [
@@ -589,7 +588,7 @@ def baro_core(height, vi, rho, prm):  # pragma: no cover - compiled
     return rise - suction
 
 
-@njit(cache=True, nogil=True)
+@jit
 def _induced_flow_batch(
     pts, rot, geo, vi, va, hh, dd, radius, prm, downwash_on, ground_flow_on, out
 ):  # pragma: no cover - compiled

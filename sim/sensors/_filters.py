@@ -13,10 +13,11 @@ for the one-sample chunks of the in-loop (streaming) sensor models.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from ..jit import jit
 
 
-@njit(cache=True, nogil=True)
+@jit
 def _iir1_kernel(x, b0, b1, a, x_prev, y_prev, y):  # pragma: no cover - compiled
     n, m = x.shape
     for k in range(n):  # row-major: contiguous in memory
@@ -28,7 +29,7 @@ def _iir1_kernel(x, b0, b1, a, x_prev, y_prev, y):  # pragma: no cover - compile
             y_prev[j] = yk
 
 
-@njit(cache=True, nogil=True)
+@jit
 def sos_step(sos, z, j, v):  # pragma: no cover - compiled
     """One sample ``v`` of column ``j`` through the cascade (state ``z`` updated in place)."""
     for s in range(sos.shape[0]):
@@ -39,7 +40,7 @@ def sos_step(sos, z, j, v):  # pragma: no cover - compiled
     return v
 
 
-@njit(cache=True, nogil=True)
+@jit
 def _sos_kernel(x, sos, z, y):  # pragma: no cover - compiled
     n, m = x.shape
     for k in range(n):

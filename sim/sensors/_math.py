@@ -16,12 +16,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit as _njit
 
-
-def jit(fn):
-    """``numba.njit(cache=True, nogil=True)``: the sensor models' compiled kernels."""
-    return _njit(cache=True, nogil=True)(fn)
+from ..jit import jit
 
 
 @jit
