@@ -596,6 +596,72 @@ def test_ground_flow_of_the_vehicle_near_the_floor():
     np.testing.assert_allclose(high[:2, :2], 0.0, atol=1e-9)
 
 
+def test_skipped_wall_jet_and_stagnation_terms_are_negligible(monkeypatch):
+    """The compiled core, which skips the wall-jet and stagnation terms whose Gaussian factor is
+    below 1e-40, against the same core run in Python with only the terms that underflow to exactly
+    zero skipped: within 1e-36 m/s at every height, tilt and airspeed; the skip happens, and the
+    ground flow near the floor is still evaluated."""
+    rng = np.random.default_rng(11)
+    n = 160
+    height = np.concatenate([rng.uniform(0.05, 0.6, n // 2), rng.uniform(0.6, 4.0, n // 2)])
+    tilt = rng.uniform(0.0, 0.5, n)
+    azim = rng.uniform(-np.pi, np.pi, n)
+    down = np.stack([np.sin(tilt) * np.cos(azim), np.sin(tilt) * np.sin(azim), -np.cos(tilt)], axis=1)
+    vi = rng.uniform(3.0, 9.0, (n, 4))
+    va = rng.normal(0.0, 2.0, (n, 3))
+    got = induced_flow.induced_flow_at_points(ANEMOMETERS_FLU, ROTORS_FLU, vi, va, P.radius, height, down)
+
+    calls = {"erfc": 0}
+    erfc = induced_flow._erfc_core
+
+    def counting_erfc(x):
+        calls["erfc"] += 1
+        return erfc(x)
+
+    monkeypatch.setattr(induced_flow, "_erfc_core", counting_erfc)
+    geo = induced_flow.flow_geometry(ANEMOMETERS_FLU, ROTORS_FLU, P.radius)
+    prm = induced_flow.pack_params(induced_flow.InducedFlowParams())
+    pts = np.ascontiguousarray(ANEMOMETERS_FLU, dtype=np.float64)
+    rot = np.ascontiguousarray(ROTORS_FLU, dtype=np.float64)
+
+    def in_python(threshold: float) -> tuple[np.ndarray, int]:
+        monkeypatch.setattr(induced_flow, "_NEGLIGIBLE_EXP_ARG", threshold)
+        calls["erfc"] = 0
+        out = np.empty((n, len(pts), 3))
+        scratch = np.empty(len(rot) * (len(pts) + 10))
+        for b in range(n):
+            induced_flow.induced_flow_core.py_func(
+                pts, rot, geo, vi[b], va[b], height[b], down[b], P.radius, prm, True, True, out[b], scratch
+            )
+        return out, calls["erfc"]
+
+    full, n_full = in_python(746.0)  # math.exp(-a) is exactly 0 for a > 745.2
+    skipped, n_skipped = in_python(40.0 * math.log(10.0))
+    assert np.max(np.abs(got - full)) <= 1e-36
+    np.testing.assert_array_equal(skipped, got)  # the Python run of the core is the compiled one
+    assert n_skipped < 0.7 * n_full  # many wall-jet terms are skipped ...
+    near = height < 0.3
+    assert (
+        n_skipped > 0
+        and np.max(
+            np.abs(
+                got[near]
+                - induced_flow.induced_flow_at_points(
+                    ANEMOMETERS_FLU,
+                    ROTORS_FLU,
+                    vi[near],
+                    va[near],
+                    P.radius,
+                    height[near],
+                    down[near],
+                    ground_flow_on=False,
+                )
+            )
+        )
+        > 0.1
+    )  # ... but not the ground flow near the floor
+
+
 def test_switches_give_exact_zero_and_one():
     vi = np.full(4, 6.3)
     off = induced_flow.induced_flow_at_points(

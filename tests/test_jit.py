@@ -132,7 +132,9 @@ def test_an_edit_anywhere_in_the_package_refreshes_the_disk_cache(tmp_path):
     pkg = tmp_path / "pkg"
     pkg.mkdir()
     (pkg / "__init__.py").write_text("")
-    (pkg / "callee.py").write_text("from sim.jit import core\nK = 1.0\n\n@core\ndef f(x):\n    return x + K\n")
+    (pkg / "callee.py").write_text(
+        "from sim.jit import core\nK = 1.0\n\n@core\ndef f(x):\n    return x + K\n"
+    )
     (pkg / "caller.py").write_text(
         "from sim.jit import jit\nfrom .callee import f\n\n@jit\ndef g(x):\n    return f(x) * 2.0\n"
     )
@@ -141,7 +143,8 @@ def test_an_edit_anywhere_in_the_package_refreshes_the_disk_cache(tmp_path):
     probe = "import pkg.caller as c; print(c.g(1.0), sum(c.g.stats.cache_hits.values()))"
 
     def run() -> tuple[float, int]:
-        out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True)
+        cmd = [sys.executable, "-c", probe]
+        out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
         value, hits = out.stdout.split()
         return float(value), int(hits)
 

@@ -103,8 +103,17 @@ One compiled core per quantity, :func:`induced_flow_core` (one state: explicit l
 and points) and :func:`baro_core`, on flat float64 arrays with the parameters packed once
 (:func:`pack_params`) and the geometry-only terms (hub offsets, sink-disc field) precomputed
 (:func:`flow_geometry`). The public functions broadcast, flatten and loop the cores; the
-simulator's kernel (:mod:`sim.kernel`) calls the same cores inside the step. Terms whose
-exponential underflows to exactly 0 are skipped (bit-identical to evaluating them).
+simulator's kernel (:mod:`sim.kernel`) calls the same cores inside the step.
+
+The wall-jet and stagnation terms of a rotor are skipped where their Gaussian factor
+``exp(-(0.68 eta)^2)`` or ``exp(-(zeta / c_st r_0)^2)`` is below ``1e-40``: a point well above the
+wall jet, which in hover is anywhere more than ~0.6 m above the floor (a tilted wake reaches the
+floor farther away, where the jet has grown thicker); evaluating them there costs two ``pow``
+calls and an ``exp`` per rotor and point. A skipped wall-jet term is at most
+``2.2e-40 c_w U_n`` (``erfc(a) <= exp(-a^2)`` for ``a >= 0``, ``x / (1 + x^(1+m)) <= 1``, and
+``1.48 eta^(1/7) exp(-a^2) <= 2.2e-40`` for ``a^2 >= 40 ln 10``), a skipped stagnation term at most
+``2e-40 |v_i|`` (the slipstream speed is at most ``2 |v_i|``): some 1e-38 m/s, below half an ulp of
+any flow component above ~1e-22 m/s, so leaving them out gives the same float64 sums.
 """
 
 from __future__ import annotations
@@ -129,8 +138,9 @@ __all__ = [
 ]
 
 _TINY = 1e-12
-#: math.exp(-x) is exactly 0 in float64 for x > 745.2 (the smallest subnormal is exp(-745.13))
-_EXP_UNDERFLOW = 746.0
+#: a wall-jet or stagnation term is skipped where its Gaussian factor exp(-a^2) is below 1e-40,
+#: a^2 > 40 ln 10 (module docstring: the skipped term is below 1e-40 times the jet speed)
+_NEGLIGIBLE_EXP_ARG = 40.0 * math.log(10.0)
 
 
 @dataclass(frozen=True)
@@ -542,8 +552,8 @@ def induced_flow_core(
             r_0 = scratch[o_r0 + k]
             eta = zeta / (z_h0 + growth * r_f)
             arg = 0.68 * eta
-            # exp(-arg^2) underflows to exactly 0 beyond 746: the term is exactly zero, skip it
-            if arg * arg <= _EXP_UNDERFLOW and scratch[o_un + k] != 0.0:
+            # negligible far above the floor (module docstring): skip its two pow calls
+            if arg * arg <= _NEGLIGIBLE_EXP_ARG and scratch[o_un + k] != 0.0:
                 x = r_f / r_0
                 u_max = scratch[o_un + k] * cw * x / (1.0 + x**expo)
                 u_r = u_max * (1.48 * eta ** (1.0 / 7.0) * _erfc_core(arg)) * inv
@@ -551,7 +561,7 @@ def induced_flow_core(
                 sy += u_r * ey
                 sz += u_r * ez
             zr = zeta / (c_st * r_0)
-            if zr * zr <= _EXP_UNDERFLOW:
+            if zr * zr <= _NEGLIGIBLE_EXP_ARG:
                 stag = scratch[o_fade + k] * math.exp(-(zr * zr))
                 cancel += stag * (-scratch[o_mag + k * n_pts + j] * dz)
         out[j, 0] += sx
