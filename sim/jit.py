@@ -23,13 +23,16 @@ allocate or return arrays (``sim.kernel.unpack``, the loop entry points, the bat
 reference counted (:func:`jit`) and call the cores.
 
 Caching: every compiled function of the package is cached on disk (numba's ``cache=True``), and
-:func:`jit` / :func:`core` stamp each cache entry with a fingerprint of *all* the package's
-sources, not only of the file that defines the function. numba's own stamp covers that one file,
-yet a cached function holds the machine code of everything it calls and the values of the
-module-level constants it reads: after an edit of ``sim/effects/induced_flow.py`` the cached flight
-loop of ``sim/loop.py`` would otherwise keep flying the old flow model, without a word. With the
-package fingerprint any edit anywhere in the package recompiles the cached functions on their
-next use (numba overwrites the stale entries).
+:func:`jit` / :func:`core` stamp each cache entry with a fingerprint of the sources it can depend
+on (:func:`source_fingerprint`): the file that defines it and every file of the package that file
+imports, directly or through others. numba's own stamp covers the defining file only, yet a cached
+function holds the machine code of everything it calls and the values of the module-level
+constants it reads: after an edit of ``sim/effects/induced_flow.py`` the cached flight loop of
+``sim/loop.py`` would otherwise keep flying the old flow model, without a word. With the stamp an
+edit recompiles, on their next use, the cached functions whose files import the edited one, and
+only those (numba overwrites the stale entries): editing a sensor model leaves the flight loop's
+cache alone. Imports of other top-level packages are not followed: compiled code calls only
+compiled functions, and those all live in this package.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import pathlib
+import re
 
 from numba import njit
 from numba.core.caching import (
@@ -47,7 +51,7 @@ from numba.core.caching import (
     UserWideCacheLocator,
 )
 
-__all__ = ["CORE_OPTIONS", "core", "jit", "package_fingerprint"]
+__all__ = ["CORE_OPTIONS", "core", "jit", "source_files", "source_fingerprint"]
 
 #: numba options of every compiled function of the package (cached, releases the GIL)
 JIT_OPTIONS = {"cache": True, "nogil": True}
@@ -55,34 +59,101 @@ JIT_OPTIONS = {"cache": True, "nogil": True}
 CORE_OPTIONS = {**JIT_OPTIONS, "_nrt": False}
 
 
-def _package_root(py_file: str) -> pathlib.Path:
-    """The top-level package directory holding ``py_file`` (its own folder if not in a package)."""
-    here = pathlib.Path(py_file).resolve().parent
-    root = here
+def _package_root(path: pathlib.Path) -> pathlib.Path:
+    """The top-level package directory holding ``path`` (its own folder if not in a package)."""
+    root = path.parent
     while (root / "__init__.py").is_file() and (root.parent / "__init__.py").is_file():
         root = root.parent
     return root
 
 
+def _module_files(base: pathlib.Path, dotted: str | None) -> list[pathlib.Path]:
+    """The files that importing ``dotted`` (relative to the folder ``base``) executes: the
+    ``__init__.py`` of every package on the way and the module itself, those that exist."""
+    files = []
+    here = base
+    for part in dotted.split(".") if dotted else []:
+        if (here / "__init__.py").is_file():
+            files.append(here / "__init__.py")
+        here = here / part
+    files += [f for f in (here.with_suffix(".py"), here / "__init__.py") if f.is_file()]
+    return files
+
+
+#: ``from X import names`` (names possibly in parentheses over several lines) and ``import X``
+_IMPORT = re.compile(
+    r"^[ \t]*(?:from[ \t]+(?P<src>\.*[\w.]*)[ \t]+import[ \t]+(?P<names>\([^)]*\)|[^\n#]*)"
+    r"|import[ \t]+(?P<mods>[^\n#]*))",
+    re.MULTILINE,
+)
+
+
 @functools.cache
-def package_fingerprint(root: pathlib.Path) -> str:
-    """SHA-256 over the relative paths and contents of every ``*.py`` file under ``root``."""
-    h = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
-        rel = path.relative_to(root)
-        if any(part == "__pycache__" or part.startswith(".") for part in rel.parts):
+def _imports(path: pathlib.Path) -> tuple[pathlib.Path, ...]:
+    """The files of ``path``'s top-level package that ``path`` imports (anywhere in it; a text
+    scan of its import statements, which may also find some in strings: more files, never fewer)."""
+    root = _package_root(path)
+    found: list[pathlib.Path] = []
+    for m in _IMPORT.finditer(path.read_text()):
+        if m["mods"] is not None:
+            for item in m["mods"].split(","):
+                name = item.split(" as ")[0].strip()
+                if name.split(".")[0] == root.name:
+                    found += _module_files(root.parent, name)
             continue
-        h.update(str(rel).encode())
+        src = m["src"]
+        level = len(src) - len(src.lstrip("."))
+        module = src[level:] or None
+        if level:
+            base = path.parent
+            for _ in range(level - 1):
+                base = base.parent
+        elif module and module.split(".")[0] == root.name:
+            base = root.parent
+        else:
+            continue
+        found += _module_files(base, module)
+        package = base.joinpath(*module.split(".")) if module else base
+        for item in m["names"].strip("()").split(","):  # ``from package import submodule``
+            name = item.split(" as ")[0].strip()
+            if name.isidentifier():
+                found += [f for f in _module_files(package, name) if f.parent != package.parent]
+    inside = {f.resolve() for f in found}
+    return tuple(sorted(f for f in inside if f.is_relative_to(root) and f != path))
+
+
+@functools.cache
+def source_files(py_file: str) -> tuple[pathlib.Path, ...]:
+    """``py_file`` and every file of its package it imports, directly or through the files it
+    imports (resolved paths, sorted)."""
+    path = pathlib.Path(py_file).resolve()
+    seen = {path}
+    todo = [path]
+    while todo:
+        for f in _imports(todo.pop()):
+            if f not in seen:
+                seen.add(f)
+                todo.append(f)
+    return tuple(sorted(seen))
+
+
+@functools.cache
+def source_fingerprint(py_file: str) -> str:
+    """SHA-256 over the paths (relative to the package) and contents of :func:`source_files`."""
+    root = _package_root(pathlib.Path(py_file).resolve())
+    h = hashlib.sha256()
+    for f in source_files(py_file):
+        h.update(str(f.relative_to(root)).encode())
         h.update(b"\0")
-        h.update(hashlib.sha256(path.read_bytes()).digest())
+        h.update(hashlib.sha256(f.read_bytes()).digest())
     return h.hexdigest()
 
 
 class _PackageStamp:
-    """Locator mixin: numba's stamp of the defining file plus the fingerprint of its package."""
+    """Locator mixin: numba's stamp of the defining file plus :func:`source_fingerprint`."""
 
     def get_source_stamp(self):
-        return (super().get_source_stamp(), package_fingerprint(_package_root(self._py_file)))
+        return (super().get_source_stamp(), source_fingerprint(self._py_file))
 
 
 class _UserProvidedLocator(_PackageStamp, UserProvidedCacheLocator):
@@ -116,7 +187,7 @@ def _compile(fn, opts):
 
 def jit(fn=None, **options):
     """``numba.njit`` with :data:`JIT_OPTIONS` (and any extra ``options``), its disk cache stamped
-    with the package's sources (module docstring): ``@jit`` or ``@jit(inline="always")``."""
+    with the sources it can depend on (module docstring): ``@jit`` or ``@jit(inline="always")``."""
     opts = {**JIT_OPTIONS, **options}
     if fn is None:
         return lambda f: _compile(f, dict(opts))

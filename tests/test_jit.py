@@ -121,10 +121,10 @@ def test_interp_core_is_numpy_interp():
     np.testing.assert_array_equal(got, np.interp(x, xp, fp))
 
 
-def test_an_edit_anywhere_in_the_package_refreshes_the_disk_cache(tmp_path):
+def test_an_edit_of_an_imported_file_refreshes_the_disk_cache(tmp_path):
     """A cached function calling into another file picks up an edit of that file (numba's own
-    stamp covers only the defining file, so its cache would keep the old callee), and a second
-    run with nothing edited loads from the cache."""
+    stamp covers only the defining file, so its cache would keep the old callee); a run with
+    nothing edited, or with only a file the caller does not import edited, loads from the cache."""
     import os
     import subprocess
     import sys
@@ -135,6 +135,7 @@ def test_an_edit_anywhere_in_the_package_refreshes_the_disk_cache(tmp_path):
     (pkg / "callee.py").write_text(
         "from sim.jit import core\nK = 1.0\n\n@core\ndef f(x):\n    return x + K\n"
     )
+    (pkg / "other.py").write_text("from .callee import f\nL = 1.0\n")  # imports the callee, not imported
     (pkg / "caller.py").write_text(
         "from sim.jit import jit\nfrom .callee import f\n\n@jit\ndef g(x):\n    return f(x) * 2.0\n"
     )
@@ -154,3 +155,20 @@ def test_an_edit_anywhere_in_the_package_refreshes_the_disk_cache(tmp_path):
     (pkg / "callee.py").write_text((pkg / "callee.py").read_text().replace("K = 1.0", "K = 2.0"))
     assert run() == (6.0, 0)  # the caller's file is unchanged, yet it was compiled again
     assert run() == (6.0, 1)
+    (pkg / "other.py").write_text("from .callee import f\nL = 2.0\n")
+    assert run() == (6.0, 1)  # nothing the caller imports changed
+
+
+def test_the_flight_loop_cache_depends_on_the_models_it_calls_not_on_the_sensors():
+    from sim.jit import source_files
+
+    sim_dir = ROOT / "sim"
+
+    def deps(name: str) -> set[str]:
+        return {str(f.relative_to(sim_dir)) for f in source_files(str(sim_dir / name))}
+
+    loop = deps("loop.py")
+    assert {"effects/induced_flow.py", "kernel.py", "control/core.py", "estimates.py", "jit.py"} <= loop
+    assert not {"sensors/imu.py", "dataset.py", "flight.py", "env.py"} & loop
+    assert "effects/rotor.py" in deps("kernel.py") and "loop.py" not in deps("kernel.py")
+    assert "sensors/_math.py" in deps("sensors/imu.py")
