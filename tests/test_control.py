@@ -224,10 +224,26 @@ def test_mixer_output_in_range_and_keeps_direction(tr, tp, ty, thrust, airmode):
     assert abs(demand[0] * got[1] - demand[1] * got[0]) < 1e-9 * (1 + np.abs(demand).sum())
     assert demand @ got >= -1e-12
     assert np.all(np.abs(got) <= np.abs(demand) + 1e-12)
-    # if the plain linear allocation is feasible it is returned unchanged
+    # if the plain linear allocation is feasible, with and without yaw, it is returned unchanged
     linear = A_MIX @ np.array([tr, tp, ty, thrust])
-    if np.all(linear >= 0) and np.all(linear <= 1):
+    without_yaw = A_MIX @ np.array([tr, tp, 0.0, thrust])
+    if np.all((linear >= 0) & (linear <= 1) & (without_yaw >= 0) & (without_yaw <= 1)):
         np.testing.assert_allclose(u, linear, atol=1e-12)
+
+
+@pytest.mark.parametrize("airmode", [True, False])
+@pytest.mark.parametrize(
+    "tr,tp,thrust", [(0.1, 0.1, 0.9), (-0.2, 0.15, 0.85), (0.3, 0.0, 0.1), (0.05, -0.3, 0.5)]
+)
+def test_mixer_output_is_continuous_in_the_demand(tr, tp, thrust, airmode):
+    """A sweep of the yaw demand through the point where yaw brings a motor that roll and pitch
+    saturate back into range (and through every other boundary of the priorities): the motor
+    thrusts move at most by the yaw step times the largest yaw gain (1) between samples."""
+    step = 1e-4
+    sweep = np.arange(-0.8, 0.8, step)
+    u = np.array([mix(np.array([tr, tp, ty]), thrust, A_MIX, airmode=airmode)[0] for ty in sweep])
+    jump = np.abs(np.diff(u, axis=0)).max()
+    assert jump <= 1.0 * step * (1 + 1e-6)
 
 
 @pytest.mark.parametrize("f", [0.0, 0.3, 0.7, 1.0])

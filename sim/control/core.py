@@ -410,8 +410,9 @@ def pack_mixer_into(out: np.ndarray, o: int, allocation: np.ndarray, airmode: bo
 def mix_core(blob, bo, tau_r, tau_p, tau_y, thrust, out, oo, flags, fo):  # pragma: no cover - compiled
     """Per-motor thrust u in [0, 1] into ``out[oo:oo+n]``; flags[fo:fo+4] / [fo+4:fo+8] = sat_pos / sat_neg.
 
-    A feasible linear allocation ``A (tau, t)`` is returned unchanged; otherwise the priorities of
-    mixer.py's docstring apply (roll/pitch, then thrust, then yaw).
+    A linear allocation ``A (tau, t)`` that is feasible with and without its yaw part is returned
+    unchanged; otherwise the priorities of mixer.py's docstring apply (roll/pitch, then thrust,
+    then yaw).
     """
     n = int(blob[bo + MB_N])
     airmode = blob[bo + MB_AIRMODE] != 0.0
@@ -422,11 +423,12 @@ def mix_core(blob, bo, tau_r, tau_p, tau_y, thrust, out, oo, flags, fo):  # prag
     feasible = True
     for i in range(n):
         v = blob[al + 4 * i] * tau_r + blob[al + 4 * i + 1] * tau_p
+        without_yaw = v + blob[al + 4 * i + 3] * t
         v = v + blob[al + 4 * i + 2] * tau_y + blob[al + 4 * i + 3] * t
         out[oo + i] = v
-        if not (0.0 <= v <= 1.0):
+        if not (0.0 <= v <= 1.0 and 0.0 <= without_yaw <= 1.0):
             feasible = False
-    if feasible:
+    if feasible:  # what the steps below give then, without their rounding
         return
 
     # 1. roll/pitch spread at most 1

@@ -29,8 +29,11 @@ front rotors (x > 0: rotors 0 and 2); positive yaw (nose right, about +z FRD) ra
 
 Saturation ("airmode"-like priorities: roll/pitch first, then thrust, then yaw)
 --------------------------------------------------------------------------------
-0. If the plain linear allocation ``u = A (tau, t)`` has every motor in [0, 1] it is returned
-   unchanged (no saturation, no flags). Otherwise:
+0. If the plain linear allocation ``u = A (tau, t)`` has every motor in [0, 1], and so has its part
+   without yaw ``t + A_rp tau_rp``, it is returned unchanged (no saturation, no flags): the steps
+   below give the same then. Otherwise (as PX4's sequential desaturation, which has no such
+   shortcut; checking the allocation with yaw alone would make the output jump where yaw brings
+   a motor that roll/pitch saturate back into range):
 1. ``u = t + A_rp tau_rp``. If the roll/pitch spread ``max(u) - min(u)`` exceeds 1, roll and pitch
    are scaled down together until it is exactly 1 (the direction of the torque is kept).
 2. The collective is shifted by the smallest amount that brings every motor into [0, 1]. With
