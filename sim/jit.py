@@ -94,7 +94,8 @@ def _imports(path: pathlib.Path) -> tuple[pathlib.Path, ...]:
     scan of its import statements, which may also find some in strings: more files, never fewer)."""
     root = _package_root(path)
     found: list[pathlib.Path] = []
-    for m in _IMPORT.finditer(path.read_text()):
+    text = path.read_text().replace("\\\n", " ")  # join backslash continuations
+    for m in _IMPORT.finditer(text):
         if m["mods"] is not None:
             for item in m["mods"].split(","):
                 name = item.split(" as ")[0].strip()
@@ -114,10 +115,11 @@ def _imports(path: pathlib.Path) -> tuple[pathlib.Path, ...]:
             continue
         found += _module_files(base, module)
         package = base.joinpath(*module.split(".")) if module else base
-        for item in m["names"].strip("()").split(","):  # ``from package import submodule``
+        names = re.sub(r"#[^\n]*", "", m["names"]).strip("() \t\n")
+        for item in names.split(","):  # ``from package import submodule``
             name = item.split(" as ")[0].strip()
             if name.isidentifier():
-                found += [f for f in _module_files(package, name) if f.parent != package.parent]
+                found += _module_files(package, name)
     inside = {f.resolve() for f in found}
     return tuple(sorted(f for f in inside if f.is_relative_to(root) and f != path))
 
@@ -149,22 +151,22 @@ def source_fingerprint(py_file: str) -> str:
     return h.hexdigest()
 
 
-class _PackageStamp:
+class _SourcesStamp:
     """Locator mixin: numba's stamp of the defining file plus :func:`source_fingerprint`."""
 
     def get_source_stamp(self):
         return (super().get_source_stamp(), source_fingerprint(self._py_file))
 
 
-class _UserProvidedLocator(_PackageStamp, UserProvidedCacheLocator):
+class _UserProvidedLocator(_SourcesStamp, UserProvidedCacheLocator):
     pass
 
 
-class _InTreeLocator(_PackageStamp, InTreeCacheLocator):
+class _InTreeLocator(_SourcesStamp, InTreeCacheLocator):
     pass
 
 
-class _UserWideLocator(_PackageStamp, UserWideCacheLocator):
+class _UserWideLocator(_SourcesStamp, UserWideCacheLocator):
     pass
 
 
@@ -180,7 +182,7 @@ def _compile(fn, opts):
     cache = opts.pop("cache", False)
     dispatcher = njit(**opts)(fn)
     if cache:
-        # what numba's ``cache=True`` does (Dispatcher.enable_caching), with the package stamp
+        # what numba's ``cache=True`` does (Dispatcher.enable_caching), with the sources stamp
         dispatcher._cache = _PackageFunctionCache(dispatcher.py_func)
     return dispatcher
 

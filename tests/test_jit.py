@@ -172,3 +172,21 @@ def test_the_flight_loop_cache_depends_on_the_models_it_calls_not_on_the_sensors
     assert not {"sensors/imu.py", "dataset.py", "flight.py", "env.py"} & loop
     assert "effects/rotor.py" in deps("kernel.py") and "loop.py" not in deps("kernel.py")
     assert "sensors/_math.py" in deps("sensors/imu.py")
+
+
+def test_the_import_scan_finds_every_form_of_import(tmp_path):
+    """Parenthesised names with comments, backslash continuations, submodules imported from a
+    package, absolute imports of the same package; not other packages."""
+    from sim.jit import source_files
+
+    pkg = tmp_path / "pk"
+    (pkg / "sub").mkdir(parents=True)
+    for name in ("__init__", "a", "b", "c", "d", "unused", "sub/__init__", "sub/e"):
+        (pkg / f"{name}.py").write_text("")
+    (pkg / "d.py").write_text("from .sub import e as renamed\n")
+    (pkg / "m.py").write_text(
+        "import os\nfrom . import (\n    a,  # first\n    b,\n)\n"
+        "def f():\n    from .c import x, \\\n        y\n    import pk.d\n"
+    )
+    found = {str(f.relative_to(pkg)) for f in source_files(str(pkg / "m.py"))}
+    assert found == {"__init__.py", "m.py", "a.py", "b.py", "c.py", "d.py", "sub/__init__.py", "sub/e.py"}
