@@ -181,7 +181,7 @@ class _PackageFunctionCache(FunctionCache):
 def _compile(fn, opts):
     cache = opts.pop("cache", False)
     dispatcher = njit(**opts)(fn)
-    if cache:
+    if cache and hasattr(dispatcher, "py_func"):  # not with NUMBA_DISABLE_JIT (a plain function)
         # what numba's ``cache=True`` does (Dispatcher.enable_caching), with the sources stamp
         dispatcher._cache = _PackageFunctionCache(dispatcher.py_func)
     return dispatcher

@@ -190,3 +190,34 @@ def test_the_import_scan_finds_every_form_of_import(tmp_path):
     )
     found = {str(f.relative_to(pkg)) for f in source_files(str(pkg / "m.py"))}
     assert found == {"__init__.py", "m.py", "a.py", "b.py", "c.py", "d.py", "sub/__init__.py", "sub/e.py"}
+
+
+def test_the_models_run_as_plain_python_with_numba_disabled():
+    """NUMBA_DISABLE_JIT=1 (for stepping through a model in a debugger) leaves plain functions,
+    which give the compiled numbers."""
+    import os
+    import subprocess
+    import sys
+
+    probe = (
+        "import numpy as np; from sim.effects import induced_flow as f; "
+        "print(repr(f.induced_flow_at_points(np.array([[0.0, 0.0, -0.1]]), "
+        "np.array([[0.1, 0.1, 0.0], [-0.1, -0.1, 0.0]]), np.array([6.0, 5.0]), np.array([1.0, 0.0, 0.0]), "
+        "0.06, 0.4, np.array([0.0, 0.0, -1.0]))[0].tolist()))"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "NUMBA_DISABLE_JIT": "1"}
+    out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True)
+    plain = ast.literal_eval(out.stdout.strip())
+    from sim.effects import induced_flow as f
+
+    compiled = f.induced_flow_at_points(
+        np.array([[0.0, 0.0, -0.1]]),
+        np.array([[0.1, 0.1, 0.0], [-0.1, -0.1, 0.0]]),
+        np.array([6.0, 5.0]),
+        np.array([1.0, 0.0, 0.0]),
+        0.06,
+        0.4,
+        np.array([0.0, 0.0, -1.0]),
+    )[0]
+    assert np.max(np.abs(compiled)) > 0.1
+    np.testing.assert_allclose(plain, compiled, rtol=1e-12, atol=1e-15)
