@@ -29,7 +29,9 @@ In one run, with ``time.perf_counter`` (best of ``--repeats``):
     same length as (d), the aggregate real-time factor (``N`` x flight time / wall time) with and
     without the sensor streams, for each ``--batch`` size; then the same with two processes, one
     batch each (``--workers 2``, the machine's two cores); and the batch model's own floor, a bare
-    ``mj_step`` loop with every vehicle held in the air and every vehicle on its feet.
+    ``mj_step`` loop with every vehicle held in the air and every vehicle on its feet. Also the
+    process's CPU time (user + system, all threads: ``resource.getrusage``) per vehicle-step, and
+    the aggregate that cost allows on this machine's cores, ``cores x 1 ms / CPU time per step``.
 
 (d) and (g) fly with every dynamics effect, Dryden wind included, as (a).
 
@@ -240,6 +242,13 @@ def main() -> None:
             f"sensors, {g['rtf_no_sensors']:7.1f}x without ({g['us_no_sensors']:5.2f} us per "
             f"vehicle-step), ratio to (d) {g['rtf'] / flight_rtf:5.1f}"
         )
+        cores = os.cpu_count() or 1
+        print(
+            f"      CPU time (all threads) per vehicle-step: {g['cpu_us']:5.2f} us with sensors, "
+            f"{g['cpu_us_no_sensors']:5.2f} without; at that cost this machine's {cores} cores allow at "
+            f"most {cores * 1e3 / g['cpu_us']:6.1f}x / {cores * 1e3 / g['cpu_us_no_sensors']:6.1f}x "
+            f"aggregate (1000x needs {cores * 1e3 / 1000:4.2f} us)"
+        )
     size = args.batch[-1]
     two = two_processes(size, args.flight_s)
     print(
@@ -334,22 +343,32 @@ def batch_flights(config: SimConfig, size: int, plan_s: float, first_seed: int =
     fly_batch(_scripts(2, 1.0, 1), config=config, seeds=[1, 2])  # compile and warm up
     scripts = _scripts(size, plan_s, first_seed)
     seeds = list(range(first_seed, first_seed + size))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu_s()
     flights = fly_batch(scripts, config=config, seeds=seeds, with_sensors=False)
-    wall_ns = time.perf_counter() - t0
+    wall_ns, cpu_ns = time.perf_counter() - t0, _cpu_s() - c0
     total = sum(f.duration for f in flights)
     steps = sum(len(f["truth"]) for f in flights)
     del flights
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu_s()
     flights = fly_batch(scripts, config=config, seeds=seeds)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
     del flights
     return {
         "rtf": total / wall,
         "rtf_no_sensors": total / wall_ns,
         "us_no_sensors": wall_ns / steps * 1e6,
+        "cpu_us": cpu / steps * 1e6,
+        "cpu_us_no_sensors": cpu_ns / steps * 1e6,
         "flight_s": total,
     }
+
+
+def _cpu_s() -> float:
+    """CPU time of this process so far (user + system, every thread), s."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
 
 
 def batch_floor(config: SimConfig, size: int, steps: int) -> dict:
