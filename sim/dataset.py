@@ -236,6 +236,49 @@ def _remove_stale_temporaries(root: Path) -> int:
     return n
 
 
+#: peak resident memory of a flight being flown, per second of flight (the truth at 1 kHz is
+#: 0.51 MB/s of it, the sensor streams and their pieces the rest): 1.02-1.11 MB measured as the
+#: peak RSS of ``fly_batch`` of 8 and of 4 three-minute manual flights with every sensor
+MEMORY_PER_FLIGHT_SECOND = 1.1e6
+#: a worker process before its first flight (imports, compiled code, MuJoCo): 183 MB measured
+MEMORY_PER_WORKER = 2.0e8
+#: floor, takeoff and landing around a plan: a 180 s manual plan is a 200 s flight
+_AROUND_PLAN_S = 25.0
+
+
+def _available_memory() -> float | None:
+    """Memory the system can give without swapping (``MemAvailable``), bytes; None if unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    try:
+        return float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_memory(cfg: GenerateConfig, workers: int) -> float:
+    """The memory ``workers`` processes flying ``cfg.batch`` flights each at once need, bytes;
+    raises a one-line :class:`ValidationError` when that exceeds 90 % of the available memory
+    (the out-of-memory killer would otherwise stop a worker part way)."""
+    at_once = min(workers, cfg.flights)
+    flights = min(at_once * cfg.batch, cfg.flights)
+    need = at_once * MEMORY_PER_WORKER + flights * (cfg.duration + _AROUND_PLAN_S) * MEMORY_PER_FLIGHT_SECOND
+    avail = _available_memory()
+    if avail is not None and need > 0.9 * avail:
+        raise ValidationError(
+            f"--workers {workers} --batch {cfg.batch}: {flights} flights of {cfg.duration:g} s in the air "
+            f"at once need about {need / 1e9:.1f} GB of memory (~{MEMORY_PER_FLIGHT_SECOND / 1e6:.1f} MB "
+            f"per second of flight each), {avail / 1e9:.1f} GB is available: use a smaller --batch or "
+            "fewer --workers"
+        )
+    return need
+
+
 def generate(
     out: str | Path,
     cfg: GenerateConfig,
@@ -253,6 +296,7 @@ def generate(
 
     SimConfig.from_effects_spec(cfg.effects, vehicle=load_vehicle(overrides=cfg.vehicle or None))
     make_plan(cfg.plan, 0, cfg.duration, cfg.arena)
+    check_memory(cfg, workers)
 
     root = Path(out)
     ds = Dataset.create(root, cfg.to_dict(), exist_ok=True)
