@@ -26,10 +26,11 @@ from dataclasses import asdict
 import numpy as np
 
 from flightlog import FieldSpec, Flight, Stream
+from flightlog.errors import ValidationError
 
 from .estimates import ControllerInputs, EstimatorParams
 from .pilots import FlightScript
-from .sensors import SensorSuiteModel, SensorSuiteParams, simulate_sensors
+from .sensors import SENSOR_TRUTH_FIELDS, SensorSuiteModel, SensorSuiteParams, simulate_sensors
 from .vehicle import SimConfig
 
 #: rate of the pilot's setpoints (PX4's trajectory_setpoint comes at 50-100 Hz)
@@ -176,12 +177,15 @@ def flight_from_truth(
     streams=None,
 ) -> Flight:
     """A flight from its truth: every sensor stream (``streams``, else produced in bulk now from
-    ``sensor_seed``: the bulk and streaming sensor models give the same numbers), the controller's
-    ``fc_mode`` and ``land_detected`` streams from ``modes`` (one per physics step), and metadata."""
+    ``sensor_seed``: the bulk and streaming sensor models give the same numbers), the sensors'
+    own truth (biases, noise levels: :data:`sim.sensors.SENSOR_TRUTH_FIELDS`) added to the truth
+    stream as DESIGN.md's data model has it, the controller's ``fc_mode`` and ``land_detected``
+    streams from ``modes`` (one per physics step), and metadata."""
     from .control.px4 import FlightMode
 
     if streams is None:
         streams = simulate_sensors(Flight([truth], sim_metadata), sensor_params, seed=sensor_seed)
+    truth = with_sensor_truth(truth, streams.sensor_truth)
     extra = []
     if modes is not None and modes.size:
         modes = np.asarray(modes, dtype=np.int32)
@@ -201,6 +205,23 @@ def flight_from_truth(
         }
     )
     return Flight([truth, *streams.values(), *extra], meta)
+
+
+def with_sensor_truth(truth: Stream, sensor_truth: dict) -> Stream:
+    """``truth`` with the fields of ``sensor_truth`` (on the same clock, ``t`` included) added."""
+    extra = {k: v for k, v in sensor_truth.items() if k != "t"}
+    if not extra:
+        return truth
+    t = sensor_truth["t"]
+    if t.shape != truth.t.shape or not np.array_equal(t, truth.t):
+        raise ValidationError(
+            f"sensor truth: on {t.size} instants, the truth stream on {truth.t.size}: not the same clock"
+        )
+    clash = sorted(set(extra) & set(truth.fields))
+    if clash:
+        raise ValidationError(f"sensor truth: fields {clash} are already in the truth stream")
+    specs = {k: SENSOR_TRUTH_FIELDS[k][0] for k in extra}
+    return Stream(truth.name, truth.t, {**truth.fields, **extra}, {**truth.specs, **specs})
 
 
 def flight_seeds(seed: int) -> tuple[int, int, int]:

@@ -77,6 +77,36 @@ def test_flight_lifetime_floor_air_floor(short_flight):
     assert np.abs(tr["position"][:, :2]).max() < 0.3
 
 
+def test_truth_carries_the_sensor_biases(short_flight):
+    """DESIGN.md's truth stream has the sensor biases: the flight's truth holds every field of
+    SENSOR_TRUTH_FIELDS, equal to the bulk suite's on the same truth and seed, and the gyro bias
+    in it explains the gyro's offset while the vehicle rests disarmed."""
+    from flightlog import Flight, Stream
+    from sim.flight import flight_seeds
+    from sim.sensors import SENSOR_TRUTH_FIELDS, SensorSuiteParams, simulate_sensors
+    from sim.truth import TRUTH_FIELDS
+
+    tr = short_flight["truth"]
+    assert set(tr.fields) == set(TRUTH_FIELDS) | set(SENSOR_TRUTH_FIELDS)
+    physics = Flight(
+        [Stream("truth", tr.t, {k: tr[k] for k in TRUTH_FIELDS}, {k: tr.specs[k] for k in TRUTH_FIELDS})],
+        short_flight.metadata,
+    )
+    bulk = simulate_sensors(physics, SensorSuiteParams(), seed=flight_seeds(7)[1])
+    for name, (spec, _) in SENSOR_TRUTH_FIELDS.items():
+        assert tr.specs[name] == spec
+        np.testing.assert_array_equal(tr[name], bulk.sensor_truth[name], err_msg=name)
+    imu = short_flight["imu"]
+    rest = imu.t < 0.45  # disarmed until 0.5 s: no rotation, no vibration
+    assert rest.sum() > 150
+    gyro = imu["gyro"][rest]
+    bias = np.stack([np.interp(imu.t[rest], tr.t, tr["imu_gyro_bias"][:, k]) for k in range(3)], axis=1)
+    offset = gyro.mean(axis=0)
+    noise = np.linalg.norm(gyro.std(axis=0)) / np.sqrt(rest.sum())
+    assert np.linalg.norm(offset) > 20 * noise  # a real offset ...
+    assert np.linalg.norm(offset - bias.mean(axis=0)) < 0.15 * np.linalg.norm(offset)  # ... the bias
+
+
 def test_flight_is_reproducible(short_flight):
     again = fly(short_script(), seed=7)
     assert again.equals(short_flight)
