@@ -237,10 +237,9 @@ def _remove_stale_temporaries(root: Path) -> int:
 
 
 #: peak resident memory of a flight being flown, per second of flight (the truth at 1 kHz is
-#: 0.63 MB/s of it with the sensor biases, the sensor streams and their pieces the rest):
-#: 1.13-1.20 MB measured as the peak RSS of ``fly_batch`` of 8 and of 4 three-minute manual
-#: flights with every sensor
-MEMORY_PER_FLIGHT_SECOND = 1.2e6
+#: 0.63 MB/s of it with the sensor biases, the sensor streams the rest): 0.96-1.03 MB measured as
+#: the peak RSS of ``fly_batch`` of 8 and of 4 three-minute manual flights with every sensor
+MEMORY_PER_FLIGHT_SECOND = 1.1e6
 #: a worker process before its first flight (imports, compiled code, MuJoCo): 183 MB measured
 MEMORY_PER_WORKER = 2.0e8
 #: floor, takeoff and landing around a plan: a 180 s manual plan is a 200 s flight

@@ -117,7 +117,11 @@ def fly(
     # the sensor streams are produced while the flight goes on: a worker thread feeds each
     # stretch of truth (SENSOR_CHUNK_S) to the streaming sensor suite (the same numbers as the
     # bulk suite) while the compiled loop, which releases the GIL, flies the next one
-    suite = SensorSuiteModel(env.sensor_params, seed=env._sensor_seed) if overlap_sensors else None  # noqa: SLF001
+    suite = (
+        SensorSuiteModel(env.sensor_params, seed=env._sensor_seed, duration_s=n_total * config.dt)  # noqa: SLF001
+        if overlap_sensors
+        else None
+    )
     sim = env.sim
     sensor_chunk = max(int(round(SENSOR_CHUNK_S / config.dt)), 1)
     with ThreadPoolExecutor(max_workers=1) as pool:
@@ -303,7 +307,11 @@ def fly_batch(
     modes = np.zeros((n, n_max), dtype=np.int32)
     # as in fly(): a worker thread fills in the flow, writes the truth and feeds each vehicle's
     # streaming sensor suite (the same numbers as the bulk suite) while the loop flies on
-    suites = [SensorSuiteModel(sensors, seed=s[1]) for s in sub] if with_sensors and overlap_sensors else None
+    suites = (
+        [SensorSuiteModel(sensors, seed=s[1], duration_s=n_total[i] * dt) for i, s in enumerate(sub)]
+        if with_sensors and overlap_sensors
+        else None
+    )
     k = 0
     fed = 0
     with ThreadPoolExecutor(max_workers=1) as pool:

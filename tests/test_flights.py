@@ -271,13 +271,13 @@ def test_generate_refuses_a_run_that_would_not_fit_in_memory(tmp_path, capsys, m
 
     cfg = dataset.GenerateConfig(flights=8, duration=180.0, batch=8)
     need = dataset.check_memory(cfg, workers=2)  # this machine has the memory
-    # 2 workers x 200 MB + 8 flights x (180 + 25) s x 1.2 MB/s
-    assert need == pytest.approx(2 * 2.0e8 + 8 * 205.0 * 1.2e6)
+    # 2 workers x 200 MB + 8 flights x (180 + 25) s x 1.1 MB/s
+    assert need == pytest.approx(2 * 2.0e8 + 8 * 205.0 * 1.1e6)
     monkeypatch.setattr(dataset, "_available_memory", lambda: 2.0e9)
     argv = ["generate", "--out", str(tmp_path / "e"), "--flights", "8", "--workers", "2", "--batch", "8"]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "2.4 GB" in err[0] and "2.0 GB is available" in err[0] and "--batch" in err[0]
+    assert len(err) == 1 and "2.2 GB" in err[0] and "2.0 GB is available" in err[0] and "--batch" in err[0]
     assert not (tmp_path / "e").exists()
     small = ["generate", "--out", str(tmp_path / "f"), "--flights", "1", "--duration", "5", "--no-progress"]
     assert main(small) == 0  # 0.2 GB: flies

@@ -806,3 +806,27 @@ def test_bad_input_raises_one_clear_error():
         model.step(sample(still_truth(0.1), 2))
     with pytest.raises(FlightLogError, match="has no stream 'truth'"):
         simulate_sensors(Flight([], {"source": "empty"}))
+
+
+@pytest.mark.parametrize("reserve", [0, 7, 40, 1000])
+def test_chunk_store_equals_the_concatenation(reserve):
+    """Rows appended in pieces (some empty), with too little, exactly enough or more room
+    reserved: the columns are the concatenation of the pieces, bit for bit, dtypes kept."""
+    from sim.sensors.base import ChunkStore
+
+    rng = np.random.default_rng(3)
+    sizes = [5, 0, 1, 13, 2, 0, 19]
+    pieces = [
+        {"t": rng.normal(size=n), "x": rng.normal(size=(n, 3)), "b": rng.random(n) > 0.5} for n in sizes
+    ]
+    store = ChunkStore()
+    store.reserve(reserve)
+    for piece in pieces:
+        store.append(piece)
+    cols = store.columns()
+    assert len(store) == sum(sizes) == 40
+    for key in ("t", "x", "b"):
+        want = np.concatenate([piece[key] for piece in pieces])
+        assert cols[key].dtype == want.dtype
+        np.testing.assert_array_equal(cols[key], want)
+    assert ChunkStore().columns() == {} and len(ChunkStore()) == 0

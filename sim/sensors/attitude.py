@@ -38,7 +38,7 @@ from flightlog import FieldSpec, Stream
 from flightlog.errors import ValidationError
 
 from ._math import jit as _jit
-from .base import SensorChunk, params_check
+from .base import ChunkStore, SensorChunk, params_check
 
 
 @dataclass(frozen=True)
@@ -241,7 +241,11 @@ class AttitudeModel:
         self._state = np.zeros(9)
         self._mag_t = np.empty(0)
         self._mag = np.empty((0, 3))
-        self._chunks: list[SensorChunk] = []
+        self._store = ChunkStore()
+
+    def reserve(self, samples: int) -> None:
+        """Room for ``samples`` estimates (one per IMU sample) in all."""
+        self._store.reserve(samples)
 
     @property
     def gyro_bias(self) -> np.ndarray:
@@ -286,17 +290,15 @@ class AttitudeModel:
             self._mag_t, self._mag = self._mag_t[-1:], self._mag[-1:]
         q = np.empty((t.size, 4))
         _filter_kernel(t, accel, gyro, np.ascontiguousarray(mag), has_mag, self._state, self._prm, q)
-        chunk = SensorChunk(t, {"q": q})
-        self._chunks.append(chunk)
-        return chunk
+        self._store.append({"t": t, "q": q})
+        return SensorChunk(t, {"q": q})
 
     def stream(self) -> Stream:
         """All estimates so far as the ``attitude`` stream."""
-        chunks = [c for c in self._chunks if len(c)]
-        if not chunks:
+        if not len(self._store):
             raise ValidationError("attitude: no IMU sample fed")
-        t = np.concatenate([c.t for c in chunks])
-        return Stream("attitude", t, {"q": np.concatenate([c.fields["q"] for c in chunks])}, self.specs)
+        cols = self._store.columns()
+        return Stream("attitude", cols["t"], {"q": cols["q"]}, self.specs)
 
 
 def simulate_attitude(imu: Stream, mag: Stream | None = None, params: AttitudeParams | None = None) -> Stream:

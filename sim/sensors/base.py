@@ -31,6 +31,7 @@ Before the first truth sample the first value is held.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -218,6 +219,61 @@ class SensorChunk:
         return int(self.t.size)
 
 
+class ChunkStore:
+    """The rows of chunks appended in order, kept in arrays that grow geometrically: no list of
+    pieces held until the end and no concatenation then (which would hold every stream twice).
+
+    :meth:`reserve` sizes the arrays once when the final number of rows is known (a flight of
+    known length); rows past it are still taken, by growing. :meth:`columns` returns views.
+    """
+
+    def __init__(self) -> None:
+        self._arrays: dict[str, np.ndarray] | None = None
+        self._n = 0
+        self._reserved = 0
+
+    def __len__(self) -> int:
+        return self._n
+
+    def reserve(self, rows: int) -> None:
+        """Room for ``rows`` rows in all (taken at the first append, or now if already started)."""
+        self._reserved = max(self._reserved, int(rows))
+        if self._arrays is not None and self._capacity < self._reserved:
+            self._grow(self._reserved)
+
+    @property
+    def _capacity(self) -> int:
+        return next(iter(self._arrays.values())).shape[0] if self._arrays else 0
+
+    def _grow(self, capacity: int) -> None:
+        grown = {}
+        for key, a in self._arrays.items():
+            b = np.empty((capacity,) + a.shape[1:], dtype=a.dtype)
+            b[: self._n] = a[: self._n]
+            grown[key] = b
+        self._arrays = grown
+
+    def append(self, columns: Mapping[str, np.ndarray]) -> None:
+        """Append the rows of ``columns`` (every array with the same number of rows)."""
+        m = len(next(iter(columns.values())))
+        if m == 0:
+            return
+        if self._arrays is None:
+            cap = max(self._reserved, m)
+            self._arrays = {
+                k: np.empty((cap,) + np.shape(v)[1:], dtype=np.asarray(v).dtype) for k, v in columns.items()
+            }
+        elif self._n + m > self._capacity:
+            self._grow(max(2 * self._capacity, self._n + m))
+        for key, v in columns.items():
+            self._arrays[key][self._n : self._n + m] = v
+        self._n += m
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Every column so far (views of the first ``len(self)`` rows)."""
+        return {k: a[: self._n] for k, a in (self._arrays or {}).items()}
+
+
 @dataclass
 class SensorResult:
     """A sensor's stream, the sensor-side truth on the same stamps, and its static calibration."""
@@ -299,7 +355,7 @@ class ClockedSensorModel:
     def __init__(self, params: Any, rng: np.random.Generator):
         self.params = params
         self._rng_static, self._rng_internal, self._rng_output = spawn_generators(rng, 3)
-        self._chunks: list[SensorChunk] = []
+        self._store = ChunkStore()
 
     # --------------------------------------------------------------- configuration (subclass)
     def _setup(
@@ -380,21 +436,29 @@ class ClockedSensorModel:
         chunk = self._advance(float(t[-1]))
         self._trim_history()
         if len(chunk):
-            self._chunks.append(chunk)
+            self._store.append(
+                {"t": chunk.t}
+                | {"f:" + k: v for k, v in chunk.fields.items()}
+                | {"s:" + k: v for k, v in chunk.truth.items()}
+            )
         return chunk
+
+    def reserve(self, duration_s: float) -> None:
+        """Room for the output samples of ``duration_s`` seconds of truth (a flight of known
+        length): the stream is then written in place as it is produced."""
+        self._store.reserve(int(math.ceil(max(duration_s, 0.0) / self.clock.period_s)) + 2)
 
     def result(self) -> SensorResult:
         """Everything emitted so far as one stream plus the sensor-side truth."""
-        chunks = [c for c in self._chunks if len(c)]
-        if not chunks:
+        if not len(self._store):
             raise ValidationError(
                 f"{self.sensor}: no sample emitted (truth shorter than the clock offset "
                 f"{self.clock.offset_s} s, or no truth fed)"
             )
-        t = np.concatenate([c.t for c in chunks])
-        fields = {k: np.concatenate([c.fields[k] for c in chunks]) for k in chunks[0].fields}
-        truth = {k: np.concatenate([c.truth[k] for c in chunks]) for k in chunks[0].truth}
-        stream = Stream(self.stream_name, t, fields, {k: self.specs[k] for k in fields})
+        cols = self._store.columns()
+        fields = {k[2:]: v for k, v in cols.items() if k.startswith("f:")}
+        truth = {k[2:]: v for k, v in cols.items() if k.startswith("s:")}
+        stream = Stream(self.stream_name, cols["t"], fields, {k: self.specs[k] for k in fields})
         return SensorResult(stream, truth, self.calibration())
 
     def run(self, truth: TruthLike) -> SensorResult:

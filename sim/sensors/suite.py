@@ -20,6 +20,7 @@ numbers as :func:`simulate_sensors`.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -199,7 +200,14 @@ def simulate_sensors(
 class SensorSuiteModel:
     """Streaming form of :func:`simulate_sensors` for the in-loop controller."""
 
-    def __init__(self, params: SensorSuiteParams | None = None, seed: int | np.random.SeedSequence = 0):
+    def __init__(
+        self,
+        params: SensorSuiteParams | None = None,
+        seed: int | np.random.SeedSequence = 0,
+        duration_s: float | None = None,
+    ):
+        """``duration_s``: the length of the truth to come, when known (a flight): every stream
+        is then written in place as it is produced (:meth:`ClockedSensorModel.reserve`)."""
         self.params = params or SensorSuiteParams()
         self.seed = seed
         rngs = sensor_generators(seed)
@@ -209,6 +217,11 @@ class SensorSuiteModel:
         }
         self.attitude = AttitudeModel(self.params.attitude) if "attitude" in self.params.streams else None
         self._t_truth: list[np.ndarray] = []
+        if duration_s is not None:
+            for model in self.models.values():
+                model.reserve(duration_s)
+            if self.attitude is not None and "imu" in self.models:
+                self.attitude.reserve(int(math.ceil(duration_s / self.models["imu"].clock.period_s)) + 2)
 
     def step(self, sample: Mapping[str, Any]) -> dict[str, SensorChunk]:
         """Feed one truth sample (or a chunk); returns the new samples of every produced stream."""
