@@ -808,12 +808,15 @@ def test_bad_input_raises_one_clear_error():
         simulate_sensors(Flight([], {"source": "empty"}))
 
 
+@pytest.mark.parametrize("flush_rows", [1, 3, 2048])
 @pytest.mark.parametrize("reserve", [0, 7, 40, 1000])
-def test_chunk_store_equals_the_concatenation(reserve):
+def test_chunk_store_equals_the_concatenation(reserve, flush_rows, monkeypatch):
     """Rows appended in pieces (some empty), with too little, exactly enough or more room
-    reserved: the columns are the concatenation of the pieces, bit for bit, dtypes kept."""
+    reserved, written one piece at a time, a few together or all at the end: the columns are the
+    concatenation of the pieces, bit for bit, dtypes kept."""
     from sim.sensors.base import ChunkStore
 
+    monkeypatch.setattr(ChunkStore, "FLUSH_ROWS", flush_rows)
     rng = np.random.default_rng(3)
     sizes = [5, 0, 1, 13, 2, 0, 19]
     pieces = [

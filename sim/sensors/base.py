@@ -221,22 +221,28 @@ class SensorChunk:
 
 class ChunkStore:
     """The rows of chunks appended in order, kept in arrays that grow geometrically: no list of
-    pieces held until the end and no concatenation then (which would hold every stream twice).
+    every piece held until the end and no concatenation then (which would hold every stream
+    twice). Small pieces (the streaming models' one-step chunks) are gathered up to
+    :data:`FLUSH_ROWS` rows and written together, which keeps an append cheap.
 
     :meth:`reserve` sizes the arrays once when the final number of rows is known (a flight of
     known length); rows past it are still taken, by growing. :meth:`columns` returns views.
     """
 
+    FLUSH_ROWS = 2048
+
     def __init__(self) -> None:
         self._arrays: dict[str, np.ndarray] | None = None
         self._n = 0
         self._reserved = 0
+        self._pending: list[Mapping[str, np.ndarray]] = []
+        self._pending_rows = 0
 
     def __len__(self) -> int:
-        return self._n
+        return self._n + self._pending_rows
 
     def reserve(self, rows: int) -> None:
-        """Room for ``rows`` rows in all (taken at the first append, or now if already started)."""
+        """Room for ``rows`` rows in all (taken at the first write, or now if already started)."""
         self._reserved = max(self._reserved, int(rows))
         if self._arrays is not None and self._capacity < self._reserved:
             self._grow(self._reserved)
@@ -258,19 +264,35 @@ class ChunkStore:
         m = len(next(iter(columns.values())))
         if m == 0:
             return
+        self._pending.append(columns)
+        self._pending_rows += m
+        if self._pending_rows >= self.FLUSH_ROWS:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self._pending:
+            return
+        m = self._pending_rows
+        first = self._pending[0]
         if self._arrays is None:
             cap = max(self._reserved, m)
             self._arrays = {
-                k: np.empty((cap,) + np.shape(v)[1:], dtype=np.asarray(v).dtype) for k, v in columns.items()
+                k: np.empty((cap,) + np.shape(v)[1:], dtype=np.asarray(v).dtype) for k, v in first.items()
             }
         elif self._n + m > self._capacity:
             self._grow(max(2 * self._capacity, self._n + m))
-        for key, v in columns.items():
-            self._arrays[key][self._n : self._n + m] = v
+        for key, a in self._arrays.items():
+            if len(self._pending) == 1:
+                a[self._n : self._n + m] = first[key]
+            else:
+                np.concatenate([piece[key] for piece in self._pending], out=a[self._n : self._n + m])
         self._n += m
+        self._pending = []
+        self._pending_rows = 0
 
     def columns(self) -> dict[str, np.ndarray]:
         """Every column so far (views of the first ``len(self)`` rows)."""
+        self._flush()
         return {k: a[: self._n] for k, a in (self._arrays or {}).items()}
 
 
