@@ -196,6 +196,21 @@ class Stream:
             raise ValidationError(f"stream '{self.name}': no samples between {t0} s and {t1} s")
         return Stream(self.name, self.t[lo:hi], {k: v[lo:hi] for k, v in self.fields.items()}, self.specs)
 
+    def with_fields(
+        self, fields: Mapping[str, np.ndarray], specs: Mapping[str, FieldSpec | str | Mapping[str, str]]
+    ) -> Stream:
+        """This stream with more fields on the same clock; only the new fields are checked (the
+        stream's own were when it was made)."""
+        clash = sorted(set(fields) & set(self.fields))
+        if clash:
+            raise ValidationError(f"stream '{self.name}': already has fields {clash}")
+        added = Stream(self.name, self.t, fields, specs)
+        out = object.__new__(Stream)
+        out.name, out.t = self.name, self.t
+        out.fields = {**self.fields, **added.fields}
+        out.specs = {**self.specs, **added.specs}
+        return out
+
     def shift(self, dt: float) -> Stream:
         """The same samples with time shifted by ``dt`` seconds."""
         return Stream(self.name, self.t + dt, self.fields, self.specs)

@@ -217,15 +217,11 @@ def with_sensor_truth(truth: Stream, sensor_truth: dict) -> Stream:
     if not extra:
         return truth
     t = sensor_truth["t"]
-    if t.shape != truth.t.shape or not np.array_equal(t, truth.t):
+    if not np.array_equal(t, truth.t):
         raise ValidationError(
             f"sensor truth: on {t.size} instants, the truth stream on {truth.t.size}: not the same clock"
         )
-    clash = sorted(set(extra) & set(truth.fields))
-    if clash:
-        raise ValidationError(f"sensor truth: fields {clash} are already in the truth stream")
-    specs = {k: SENSOR_TRUTH_FIELDS[k][0] for k in extra}
-    return Stream(truth.name, truth.t, {**truth.fields, **extra}, {**truth.specs, **specs})
+    return truth.with_fields(extra, {k: SENSOR_TRUTH_FIELDS[k][0] for k in extra})
 
 
 def flight_seeds(seed: int) -> tuple[int, int, int]:

@@ -383,3 +383,17 @@ class TestFrames:
         hand = np.array([quat_rotate(q, v) for q, v in zip(q_ned_frd, v_frd, strict=True)])
         np.testing.assert_allclose(v_ned_direct, hand, atol=1e-12)
         np.testing.assert_allclose(fr.rotate_to_body(q_ned_frd, v_ned_direct), v_frd, atol=1e-12)
+
+
+def test_with_fields_adds_checked_fields_on_the_same_clock():
+    t = np.arange(5) * 0.1
+    s = Stream("truth", t, {"x": np.arange(5.0)}, {"x": "m"})
+    more = s.with_fields({"b": np.ones((5, 3))}, {"b": FieldSpec("m/s^2", "frd")})
+    assert set(more.fields) == {"x", "b"} and more.fields["x"] is s.fields["x"] and more.t is s.t
+    assert more.specs["b"] == FieldSpec("m/s^2", "frd") and set(s.fields) == {"x"}
+    with pytest.raises(ValidationError, match="field 'b': has non-finite"):
+        s.with_fields({"b": np.array([0.0, np.nan, 0.0, 0.0, 0.0])}, {"b": "m"})
+    with pytest.raises(ValidationError, match="has 4 samples, time has 5"):
+        s.with_fields({"b": np.zeros(4)}, {"b": "m"})
+    with pytest.raises(ValidationError, match=r"already has fields \['x'\]"):
+        s.with_fields({"x": np.zeros(5)}, {"x": "m"})

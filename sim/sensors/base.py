@@ -282,10 +282,7 @@ class ChunkStore:
         elif self._n + m > self._capacity:
             self._grow(max(2 * self._capacity, self._n + m))
         for key, a in self._arrays.items():
-            if len(self._pending) == 1:
-                a[self._n : self._n + m] = first[key]
-            else:
-                np.concatenate([piece[key] for piece in self._pending], out=a[self._n : self._n + m])
+            np.concatenate([piece[key] for piece in self._pending], out=a[self._n : self._n + m])
         self._n += m
         self._pending = []
         self._pending_rows = 0
@@ -465,10 +462,14 @@ class ClockedSensorModel:
             )
         return chunk
 
+    def output_samples(self, duration_s: float) -> int:
+        """At least the number of output samples ``duration_s`` seconds of truth give."""
+        return int(math.ceil(max(duration_s, 0.0) / self.clock.period_s)) + 2
+
     def reserve(self, duration_s: float) -> None:
         """Room for the output samples of ``duration_s`` seconds of truth (a flight of known
         length): the stream is then written in place as it is produced."""
-        self._store.reserve(int(math.ceil(max(duration_s, 0.0) / self.clock.period_s)) + 2)
+        self._store.reserve(self.output_samples(duration_s))
 
     def result(self) -> SensorResult:
         """Everything emitted so far as one stream plus the sensor-side truth."""

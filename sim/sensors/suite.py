@@ -20,7 +20,6 @@ numbers as :func:`simulate_sensors`.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -221,7 +220,7 @@ class SensorSuiteModel:
             for model in self.models.values():
                 model.reserve(duration_s)
             if self.attitude is not None and "imu" in self.models:
-                self.attitude.reserve(int(math.ceil(duration_s / self.models["imu"].clock.period_s)) + 2)
+                self.attitude.reserve(self.models["imu"].output_samples(duration_s))  # one per IMU sample
 
     def step(self, sample: Mapping[str, Any]) -> dict[str, SensorChunk]:
         """Feed one truth sample (or a chunk); returns the new samples of every produced stream."""
