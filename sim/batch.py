@@ -224,7 +224,7 @@ class BatchSimulator:
         cap = max(int(capacity_s / self.dt), 1)
         width = kernel_mod.record_width(self._n_anem)
         self._base = 0  # the step of record row 0 (windowed record)
-        self._stored = 0  # steps in the truth store (windowed record)
+        self._stored = np.zeros(n, dtype=np.int64)  # steps in each vehicle's truth store (windowed)
         self._store: list[dict[str, np.ndarray]] | None = None
         self._window: list[np.ndarray] | None = None
         if window_s is None:
@@ -307,22 +307,27 @@ class BatchSimulator:
         self._n_rec = 0
         return done
 
-    def absorb(self, handed: tuple[np.ndarray, int, int]) -> None:
+    def absorb(self, handed: tuple[np.ndarray, int, int], vehicles=None) -> None:
         """The truth of rows handed over by :meth:`rotate`: each vehicle's induced flow filled in
         (:func:`sim.loop.fill_flow`) and its truth fields written into the store (the same
         numbers as :meth:`truth_arrays` of an unwindowed record). May run in another thread
-        while the loop records into the other window."""
+        while the loop records into the other window; ``vehicles`` (default all) absorbs only
+        those, so disjoint sets of vehicles can be absorbed in parallel threads. Every vehicle
+        must be done with a window before the rotation after next hands it back to the loop."""
         from . import loop
 
         records, base, n = handed
-        if base != self._stored:
-            raise ValidationError(
-                f"BatchSimulator.absorb: steps from {base}, the truth ends at {self._stored}"
-            )
-        for j in range(self.n):
+        js = range(self.n) if vehicles is None else vehicles
+        for j in js:
+            if base != self._stored[j]:
+                raise ValidationError(
+                    f"BatchSimulator.absorb: vehicle {j}: steps from {base}, its truth ends at "
+                    f"{int(self._stored[j])}"
+                )
+        for j in js:
             loop.fill_flow_rows(self, records[j], 0, n)
             _truth_rows(records[j], 0, n, *(v[base : base + n] for v in self._store[j].values()))
-        self._stored = base + n
+            self._stored[j] = base + n
 
     # ------------------------------------------------------------------ output
     def complete_flow(self, stop: int | None = None) -> None:
@@ -357,7 +362,8 @@ class BatchSimulator:
         windowed record, to the last absorbed, as views of the store)."""
         if self._window is not None:
             self._check_vehicle(i)
-            stop = self._stored if n_steps is None else min(int(n_steps), self._stored)
+            stored = int(self._stored[i])
+            stop = stored if n_steps is None else min(int(n_steps), stored)
             start = min(int(start), stop)
             out = {k: v[start:stop] for k, v in self._store[i].items()}
             return truth_fields(out, start, self.dt, self.vehicle.rho)

@@ -42,6 +42,10 @@ ENV_STEP_HZ = 2.0
 #: 60 s manual plan (80.4 s floor to floor), best of 4 alternating runs in one process: 0.67 s with
 #: 0.5 s pieces, 0.55 s with 2 s, 0.46 s with 5 s (the last piece is then worked off after the loop)
 SENSOR_CHUNK_S = 5.0
+#: worker threads of :func:`fly_batch` (each absorbs and feeds the sensors of a share of the
+#: vehicles while the loop's thread flies the next stretch): the truth and the sensors cost more
+#: than the loop, so a single worker left the loop waiting and a core idle
+WORKER_THREADS = 2
 
 
 def describe_script(script: FlightScript) -> dict:
@@ -156,18 +160,19 @@ def _feed_sensors(suite: SensorSuiteModel, sim, start: int, stop: int) -> None:
     suite.feed(sim.truth_arrays(start, stop))
 
 
-def _absorb_batch(batch, handed: tuple, suites: list | None, n_total: list[int]) -> None:
-    """The truth of the rows ``handed`` over by ``batch.rotate()`` (:meth:`BatchSimulator.absorb`),
-    then those steps of every vehicle to its suite, if any (each up to its own end)."""
-    batch.absorb(handed)
+def _absorb_batch(batch, handed: tuple, suites: list | None, n_total: list[int], vehicles) -> None:
+    """The truth of the rows ``handed`` over by ``batch.rotate()`` for ``vehicles``
+    (:meth:`BatchSimulator.absorb`), then those steps of each of them to its suite, if any (each
+    up to its own end)."""
+    batch.absorb(handed, vehicles)
     if suites is None:
         return
     _, start, n = handed
     stop = start + n
-    for i, suite in enumerate(suites):
+    for i in vehicles:
         end = min(stop, n_total[i])
         if end > start:
-            suite.feed(batch.truth_arrays(i, end, start))
+            suites[i].feed(batch.truth_arrays(i, end, start))
 
 
 def flight_from_truth(
@@ -310,8 +315,10 @@ def fly_batch(
     )
     k = 0
     fed = 0
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        pending = None
+    # the vehicles in groups, one worker thread each: with the loop's thread, every core is busy
+    groups = [list(range(i, n, WORKER_THREADS)) for i in range(min(WORKER_THREADS, n))]
+    with ThreadPoolExecutor(max_workers=len(groups)) as pool:
+        pending: list = []
         while k < n_max:
             m = min(chunk, n_max - k)
             errors = np.stack([c.errors(m) for c in inputs])
@@ -325,29 +332,35 @@ def fly_batch(
             batch._advanced(m, r)  # noqa: SLF001 - the batch's own loop booking
             k += m
             if k - fed >= sensor_chunk or k >= n_max:
-                if pending is not None:
-                    pending.result()  # its window is the one rotate() hands back to the loop
-                pending = pool.submit(_absorb_batch, batch, batch.rotate(), suites, n_total)
+                for p in pending:
+                    p.result()  # their window is the one rotate() hands back to the loop
+                handed = batch.rotate()
+                pending = [pool.submit(_absorb_batch, batch, handed, suites, n_total, g) for g in groups]
                 fed = k
             if progress is not None:
                 progress(k * dt)
-        if pending is not None:
-            pending.result()
-    flights = []
-    for i, script in enumerate(scripts):
-        truth = batch.truth_stream(i, n_total[i])
-        meta = batch.metadata(i)
-        meta["seed"] = sub[i][0]
-        if with_sensors:
-            f = flight_from_truth(
-                truth, meta, sensors, sub[i][1], modes[i, : n_total[i]], estimator, "position",
-                streams=suites[i].streams() if suites is not None else None,
-            )  # fmt: skip
-        else:
-            f = Flight([truth], meta)
-        meta = dict(f.metadata)
-        meta.update({"script": describe_script(script), "seed": int(seeds[i]), "source": "sim"})
-        if metadata:
-            meta.update(metadata[i])
-        flights.append(Flight(list(f.streams.values()), meta))
+        for p in pending:
+            p.result()
+
+        def assemble(i: int) -> Flight:
+            script = scripts[i]
+            truth = batch.truth_stream(i, n_total[i])
+            meta = batch.metadata(i)
+            meta["seed"] = sub[i][0]
+            if with_sensors:
+                f = flight_from_truth(
+                    truth, meta, sensors, sub[i][1], modes[i, : n_total[i]], estimator, "position",
+                    streams=suites[i].streams() if suites is not None else None,
+                )  # fmt: skip
+            else:
+                f = Flight([truth], meta)
+            meta = dict(f.metadata)
+            meta.update({"script": describe_script(script), "seed": int(seeds[i]), "source": "sim"})
+            if metadata:
+                meta.update(metadata[i])
+            return Flight(list(f.streams.values()), meta)
+
+        # the flights are put together in the worker threads too (numpy's checks and resampling
+        # release the GIL)
+        flights = list(pool.map(assemble, range(n)))
     return flights

@@ -55,6 +55,7 @@ Rotor samples outside the rotor table's grid are clamped to it and counted
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -921,6 +922,7 @@ def _q_ned_frd_fast(w: float, x: float, y: float, z: float) -> np.ndarray:
     return np.array([qw * k, qx * k, qy * k, qz * k])
 
 
+@functools.cache
 def _software_version() -> str:
     try:
         from importlib.metadata import version

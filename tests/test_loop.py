@@ -9,6 +9,7 @@ rounding, and its vehicles never touch each other.
 from __future__ import annotations
 
 import dataclasses
+from concurrent.futures import ThreadPoolExecutor
 
 import mujoco
 import numpy as np
@@ -115,7 +116,8 @@ def test_batch_vehicles_follow_the_single_vehicle_physics():
 
 def test_batch_windowed_record_gives_the_same_truth():
     """The windowed record (two windows, rotated and absorbed stretch by stretch, as fly_batch
-    runs it) gives every truth field bit for bit as one record holding the whole flight."""
+    runs it, the vehicles absorbed together or each in its own thread) gives every truth field
+    bit for bit as one record holding the whole flight."""
     cfg = SimConfig()
     n_steps, n = 1700, 2
     cmds = np.stack([_commands(cfg, n_steps, seed=s) for s in (3, 4)], axis=1)
@@ -125,10 +127,18 @@ def test_batch_windowed_record_gives_the_same_truth():
     win = BatchSimulator(cfg, n)
     win.reset(seeds=[5, 6], capacity_s=n_steps * cfg.dt, window_s=0.4)
     k = 0
-    for m in (300, 100, 400, 250, 400, 250):  # stretches of different lengths, each fitting a window
+    for s, m in enumerate((300, 100, 400, 250, 400, 250)):  # stretches of different lengths
         _run_batch(win, cmds[k : k + m])
-        win.absorb(win.rotate())
+        handed = win.rotate()
+        if s % 2:  # as fly_batch does: each vehicle absorbed on its own, in parallel threads
+            with ThreadPoolExecutor(max_workers=2) as pool:
+                list(pool.map(win.absorb, [handed] * n, [[j] for j in range(n)]))
+        else:
+            win.absorb(handed)
         k += m
+        # a vehicle's stretch is absorbed once only
+        with pytest.raises(ValidationError, match="vehicle 1: steps from"):
+            win.absorb(handed, [1])
     assert k == n_steps and win.n_recorded == n_steps
     for i in range(n):
         a, b = whole.truth_arrays(i), win.truth_arrays(i)
