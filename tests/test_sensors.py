@@ -446,8 +446,9 @@ def test_imu_lowpass_is_minus_3db_at_cutoff():
     assert gain == pytest.approx(block / math.sqrt(2.0), rel=2e-3)
 
 
-def test_imu_vibration_tones_scale_with_rotor_speed_squared():
-    p = ideal(ImuParams(clock=ClockParams(2000.0), oversample=1), vibration=True)
+@pytest.mark.parametrize("n_blades", [2, 3])
+def test_imu_vibration_tones_scale_with_rotor_speed_squared(n_blades):
+    p = ideal(ImuParams(clock=ClockParams(2000.0), oversample=1, n_blades=n_blades), vibration=True)
     amps = []
     for omega in (600.0, 1200.0):
         speeds = np.array([omega, 0.0, 0.0, 0.0])
@@ -800,6 +801,8 @@ def test_bad_input_raises_one_clear_error():
         ClockParams(0.0)
     with pytest.raises(ValidationError, match="imu parameters: accel_cutoff_hz"):
         ImuParams(accel_cutoff_hz=5000.0)
+    with pytest.raises(ValidationError, match="n_blades must be an integer"):
+        ImuParams(n_blades=2.5)
     model = EscModel(EscParams(), rng())
     model.step(sample(still_truth(0.1), 5))
     with pytest.raises(ValidationError, match="time went backwards"):

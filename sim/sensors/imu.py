@@ -126,7 +126,11 @@ class ImuParams:
             fc = getattr(self, name)
             params_check(0 < fc < f_int / 2, "imu", f"{name} = {fc} must lie in (0, {f_int / 2}) Hz")
         params_check(self.omega_ref_rad_s > 0, "imu", "omega_ref_rad_s must be positive")
-        params_check(self.n_blades >= 1, "imu", "n_blades must be >= 1")
+        params_check(
+            self.n_blades >= 1 and self.n_blades == int(self.n_blades),
+            "imu",
+            "n_blades must be an integer >= 1",
+        )
 
 
 def specific_force_at_site(truth: Mapping[str, np.ndarray], params: ImuParams) -> np.ndarray:
@@ -162,31 +166,35 @@ def _imu_internal_kernel(
 
     Vibration: rotor angle ``psi_i += (Omega_i[k-1] + Omega_i[k]) / 2 dt`` (trapezoid), tones
     ``s_i^2 [A1 sin(psi_i + phi_1) + A2 sin(n_b psi_i + phi_2)]``, ``s_i = Omega_i / Omega_ref``,
-    with ``sin(a + phi) = sin a cos phi + cos a sin phi`` (one :func:`sincos` per angle), summed
-    over the rotors, plus the broadband term ``mean_i(s_i^2) B w``. Then ``M (f + v) + b_0``,
-    white noise, clipping, quantisation and the low-pass (module docstring): Butterworth sections
-    ``sos_a`` / ``sos_g`` with states ``z_a`` / ``z_g`` (s, 2, 3), started in steady state on the
-    first sample when ``init`` (``zi`` the state at rest on a unit input).
+    with ``sin(a + phi) = sin a cos phi + cos a sin phi`` (one :func:`sincos` per rotor angle, the
+    blade-pass angle from it by de Moivre's formula), summed over the rotors, plus the broadband
+    term ``mean_i(s_i^2) B w``. Then ``M (f + v) + b_0``, white noise, clipping, quantisation and
+    the low-pass (module docstring): Butterworth sections ``sos_a`` / ``sos_g`` with states
+    ``z_a`` / ``z_g`` (s, 2, 3), started in steady state on the first sample when ``init`` (``zi``
+    the state at rest on a unit input).
     """
     dt, omega_ref, n_blades = prm[0], prm[1], prm[2]
     noise_a, noise_g, range_a, range_g, res_a, res_g = prm[3], prm[4], prm[5], prm[6], prm[7], prm[8]
     vib_on, noise_on, clip_on, quant_on = sw[0] != 0, sw[1] != 0, sw[2] != 0, sw[3] != 0
     lowpass = sw[4] != 0
+    n_b = int(n_blades)
     vib = np.zeros(6)
     v = np.empty(6)
-    ang = np.empty(8)  # psi_i, then n_b psi_i
-    sin_a = np.empty(8)
+    sin_a = np.empty(8)  # psi_i, then n_b psi_i
     cos_a = np.empty(8)
     for k in range(x.shape[0]):
         for r in range(4):
             om = x[k, 6 + r]
             psi[r] = psi[r] + 0.5 * (omega_prev[r] + om) * dt
             omega_prev[r] = om
-            ang[r] = psi[r]
-            ang[4 + r] = n_blades * psi[r]
         if vib_on:
-            for j in range(8):
-                sin_a[j], cos_a[j] = sincos(ang[j])
+            for r in range(4):
+                s1, c1 = sincos(psi[r])
+                sin_a[r], cos_a[r] = s1, c1
+                sn, cn = s1, c1  # the blade-pass angle n_b psi by de Moivre: (c + i s)^n_b
+                for _ in range(n_b - 1):
+                    sn, cn = sn * c1 + cn * s1, cn * c1 - sn * s1
+                sin_a[4 + r], cos_a[4 + r] = sn, cn
             for a in range(6):
                 vib[a] = 0.0
             mean_s2 = 0.0
