@@ -141,6 +141,8 @@ _TINY = 1e-12
 #: a wall-jet or stagnation term is skipped where its Gaussian factor exp(-a^2) is below 1e-40,
 #: a^2 > 40 ln 10 (module docstring: the skipped term is below 1e-40 times the jet speed)
 _NEGLIGIBLE_EXP_ARG = 40.0 * math.log(10.0)
+#: ``2 u`` from which the edge weight ``(1 - tanh u) / 2`` is exactly 0 (``tanh(19.1) == 1.0``)
+_EDGE_ZERO_ARG = 38.2
 
 
 @dataclass(frozen=True)
@@ -473,7 +475,10 @@ def induced_flow_core(
             g = 1.0 / math.sqrt(1.0 + sl * sl)
             r_s = big_r * (math.sqrt(1.0 / prof) if sqrt_c else (1.0 / prof) ** half_c) / g
             delta = r_s * (e0 + de * (1.0 - g))
-            weight = 0.5 * (1.0 - math.tanh((rho_axis - r_s) / delta)) if rz < 0.0 else 0.0
+            # 0.5 (1 - tanh u) = 1 / (1 + exp(2 u)): one exp instead of tanh (an expm1 and more);
+            # exactly 0 from u = 19.1, where tanh u is 1 in float64
+            arg_w = 2.0 * (rho_axis - r_s) / delta
+            weight = 1.0 / (1.0 + math.exp(arg_w)) if rz < 0.0 and arg_w < _EDGE_ZERO_ARG else 0.0
             mag = vi[k] * prof * weight * (g if s >= 0.0 else 1.0)
             scratch[o_mag + k * n_pts + j] = mag
             if downwash_on:
