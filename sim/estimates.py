@@ -23,8 +23,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
-from scipy.spatial.transform import Rotation
 
 from .jit import core
 
@@ -99,6 +97,34 @@ def estimate_core(est, delay, hold, pos, vel, q, gyro, err, out):  # pragma: no 
     est[0] = k + 1
 
 
+@core
+def _gauss_markov_rows(w, a, state, out):  # pragma: no cover - compiled
+    """First-order Gauss-Markov rows ``x_k = a x_(k-1) + w_k`` from ``x_(-1) = state``, per column."""
+    for c in range(w.shape[1]):
+        x = state[c]
+        for k in range(w.shape[0]):
+            x = a * x + w[k, c]
+            out[k, c] = x
+
+
+@core
+def _quat_from_rotvec_rows(v, out):  # pragma: no cover - compiled
+    """Unit quaternions (w, x, y, z) of the rotation vectors ``v`` (n, 3): ``(cos(th / 2),
+    sin(th / 2) v / th)``, ``th = |v|``, with the series of ``sin(th / 2) / th`` below 1e-3 rad."""
+    for k in range(v.shape[0]):
+        x, y, z = v[k, 0], v[k, 1], v[k, 2]
+        th2 = x * x + y * y + z * z
+        th = math.sqrt(th2)
+        if th < 1e-3:
+            s = 0.5 - th2 / 48.0 + th2 * th2 / 3840.0
+        else:
+            s = math.sin(0.5 * th) / th
+        out[k, 0] = math.cos(0.5 * th)
+        out[k, 1] = s * x
+        out[k, 2] = s * y
+        out[k, 3] = s * z
+
+
 class ControllerInputs:
     """The estimates the controller gets at each physics step (module docstring).
 
@@ -134,7 +160,8 @@ class ControllerInputs:
 
     def _gauss_markov(self, state: np.ndarray, a: float, sigma: np.ndarray, n: int) -> np.ndarray:
         w = self.rng.standard_normal((n, 3)) * sigma * math.sqrt(1.0 - a * a)
-        out, _ = lfilter([1.0], [1.0, -a], w, axis=0, zi=(a * state)[None, :])
+        out = np.empty((n, 3))
+        _gauss_markov_rows(w, a, state, out)
         return out
 
     def _next_block(self) -> None:
@@ -143,7 +170,7 @@ class ControllerInputs:
         b[:, E_GYRO : E_GYRO + 3] = self.rng.standard_normal((n, 3)) * self._gyro_sigma + self._gyro_bias
         att = self._gauss_markov(self._att_state, self._a_att, self._att_sigma, n)
         self._att_state = att[-1].copy()
-        b[:, E_Q : E_Q + 4] = Rotation.from_rotvec(att).as_quat(scalar_first=True)
+        _quat_from_rotvec_rows(att, b[:, E_Q : E_Q + 4])
         b[:, E_POS : E_POS + 3] = self.rng.standard_normal((n, 3)) * self.p.position_noise_m
         vel = self._gauss_markov(self._vel_state, self._a_vel, np.full(3, self.p.velocity_noise_m_s), n)
         self._vel_state = vel[-1].copy()

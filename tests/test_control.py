@@ -860,3 +860,56 @@ def test_compiled_vehicles_in_one_state_array_are_independent(compiled_flight):
         assert modes[i, land_at[i] - 1] == FlightMode.FLIGHT
         np.testing.assert_allclose(ps[i, land_at[i] - 1], f["sps"][i, 0:3], atol=0.05)
         assert modes[i, -1] == FlightMode.DISARMED
+
+
+def test_estimate_error_processes_have_their_statistics():
+    """The controller's estimate errors (sim.estimates): white gyro noise about the turn-on bias,
+    a unit attitude-error quaternion whose rotation vector is Gauss-Markov with the stated sigmas
+    and correlation time, a Gauss-Markov velocity error; the same numbers however the steps are
+    split; the compiled recursions equal scipy's lfilter and Rotation."""
+    from scipy.signal import lfilter
+    from scipy.spatial.transform import Rotation
+
+    from sim.estimates import (
+        E_GYRO,
+        E_Q,
+        E_VEL,
+        ControllerInputs,
+        EstimatorParams,
+        _gauss_markov_rows,
+        _quat_from_rotvec_rows,
+    )
+
+    p, dt, n = EstimatorParams(), 0.01, 400_000
+    c = ControllerInputs(p, dt, seed=7)
+    e = c.errors(n)
+    d2r = math.pi / 180.0
+    gyro = e[:, E_GYRO : E_GYRO + 3]
+    white = p.gyro_density_dps_rthz * d2r / math.sqrt(dt)  # per-sample sigma
+    assert np.abs(gyro.mean(axis=0) - c._gyro_bias).max() < 5 * white / math.sqrt(n)
+    np.testing.assert_allclose(gyro.std(axis=0), white, rtol=0.01)
+    q = e[:, E_Q : E_Q + 4]
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-15)
+    rv = Rotation.from_quat(q, scalar_first=True).as_rotvec()
+    sig = np.array([p.attitude_tilt_deg, p.attitude_tilt_deg, p.attitude_heading_deg]) * d2r
+    np.testing.assert_allclose(rv.std(axis=0), sig, rtol=0.08)
+    lag = int(round(p.attitude_tau_s / dt))  # correlation exp(-1) one time constant apart
+    corr = [np.corrcoef(rv[:-lag, i], rv[lag:, i])[0, 1] for i in range(3)]
+    np.testing.assert_allclose(corr, math.exp(-1.0), atol=0.06)
+    vel = e[:, E_VEL : E_VEL + 3]
+    np.testing.assert_allclose(vel.std(axis=0), p.velocity_noise_m_s, rtol=0.05)
+    # the same numbers however the steps are asked for
+    c2 = ControllerInputs(p, dt, seed=7)
+    split = np.concatenate([c2.errors(m) for m in (1, 4095, 4097, 333, n - 1 - 4095 - 4097 - 333)])
+    np.testing.assert_array_equal(split, e)
+    # the compiled recursions against scipy's
+    rng = np.random.default_rng(3)
+    w, x0, a = rng.normal(size=(500, 3)), rng.normal(size=3), 0.97
+    out = np.empty((500, 3))
+    _gauss_markov_rows(w, a, x0, out)
+    ref, _ = lfilter([1.0], [1.0, -a], w, axis=0, zi=(a * x0)[None, :])
+    np.testing.assert_allclose(out, ref, rtol=0, atol=1e-13)
+    v = np.concatenate([rng.normal(size=(200, 3)) * 0.5, rng.normal(size=(200, 3)) * 1e-5])
+    qk = np.empty((400, 4))
+    _quat_from_rotvec_rows(v, qk)
+    np.testing.assert_allclose(qk, Rotation.from_rotvec(v).as_quat(scalar_first=True), rtol=0, atol=1e-15)
