@@ -257,10 +257,11 @@ def fly_batch(
     and the seeds of :func:`flight_seeds`, so the estimate errors and the sensor noise are those of
     the single flight; the physics agree to rounding (see :mod:`sim.batch`). Returns the flights in
     order, each with every stream (``with_sensors=False`` leaves the sensors out, for timing).
-    ``overlap_sensors`` as in :func:`fly`: the streams are produced in a worker thread while the
+    ``overlap_sensors`` as in :func:`fly`: the streams are produced in worker threads while the
     loop flies (``False``: in bulk afterwards); the same numbers either way. The batch records
-    into two rotating windows (:meth:`BatchSimulator.rotate`); the worker thread turns each into
-    truth (the flow filled in) while the loop records into the other.
+    into two rotating windows (:meth:`BatchSimulator.rotate`); :data:`WORKER_THREADS` threads,
+    each with its share of the vehicles, turn each window into truth (the flow filled in) and feed
+    the sensors while the loop records into the other, then put the flights together.
     """
     from . import loop
     from .batch import BatchSimulator
@@ -287,7 +288,7 @@ def fly_batch(
     yaws = np.array([float(s.plan.sample(0.0).yaw[0]) for s in scripts])
     chunk = max(int(round(chunk_s / dt)), 1)
     sensor_chunk = max(int(round(SENSOR_CHUNK_S / dt)), 1)
-    # the loop records into one window while a worker thread turns the other into truth: the
+    # the loop records into one window while the worker threads turn the other into truth: the
     # record never holds the whole flight (fresh memory is slow to touch on a VM)
     batch.reset(
         [s[0] for s in sub], positions, yaws, capacity_s=n_max * dt + 1.0,
@@ -306,7 +307,7 @@ def fly_batch(
     events = np.array([[s.arm_at, s.ground_before, s.land_at, float(s.plan.start[2])] for s in scripts])
     flags = np.zeros((n, 3))
     modes = np.zeros((n, n_max), dtype=np.int32)
-    # as in fly(): a worker thread fills in the flow, writes the truth and feeds each vehicle's
+    # as in fly(): worker threads fill in the flow, write the truth and feed each vehicle's
     # streaming sensor suite (the same numbers as the bulk suite) while the loop flies on
     suites = (
         [SensorSuiteModel(sensors, seed=s[1], duration_s=n_total[i] * dt) for i, s in enumerate(sub)]
