@@ -31,7 +31,12 @@ In one run, with ``time.perf_counter`` (best of ``--repeats``):
     batch each (``--workers 2``, the machine's two cores); and the batch model's own floor, a bare
     ``mj_step`` loop with every vehicle held in the air and every vehicle on its feet. Also the
     process's CPU time (user + system, all threads: ``resource.getrusage``) per vehicle-step, and
-    the aggregate that cost allows on this machine's cores, ``cores x 1 ms / CPU time per step``.
+    the aggregate that cost allows on this machine's cores, ``cores x 1 ms / CPU time per step``;
+    and what a vehicle-step costs before any arithmetic of ours, against the CPU time per step that
+    1000x aggregate allows: MuJoCo's own step (the floors above, weighted by the flights' share of
+    steps on the feet), numpy's normal draws for the noise models (their count per step times
+    this machine's cost of one draw) and the first write of the output into fresh memory (the
+    flights' bytes per step times this machine's cost per kB).
 
 (d) and (g) fly with every dynamics effect, Dryden wind included, as (a).
 
@@ -249,6 +254,19 @@ def main() -> None:
             f"most {cores * 1e3 / g['cpu_us']:6.1f}x / {cores * 1e3 / g['cpu_us_no_sensors']:6.1f}x "
             f"aggregate (1000x needs {cores * 1e3 / 1000:4.2f} us)"
         )
+        mj = floor["air"] * (1.0 - g["ground_fraction"]) + floor["ground"] * g["ground_fraction"]
+        draws = normals_per_step(config)
+        fixed = fixed_costs()
+        noise = draws * fixed["ns_normal"] * 1e-3
+        first = g["bytes_per_step"] / 1024 * fixed["ns_per_kb"] * 1e-3
+        print(
+            f"      per vehicle-step before any arithmetic of ours (measured in this run): "
+            f"MuJoCo's step {mj:4.2f} us ({100 * g['ground_fraction']:4.1f} % of the steps on the feet), "
+            f"the noise draws {noise:4.2f} us ({draws:4.1f} normals at {fixed['ns_normal']:4.1f} ns), "
+            f"the first write of the output {first:4.2f} us ({g['bytes_per_step']:5.0f} bytes at "
+            f"{fixed['ns_per_kb']:5.0f} ns/kB): {mj + noise + first:4.2f} us together, of the "
+            f"{cores * 1e3 / 1000:4.2f} us that 1000x aggregate allows"
+        )
     size = args.batch[-1]
     two = two_processes(size, args.flight_s)
     print(
@@ -352,8 +370,14 @@ def batch_flights(config: SimConfig, size: int, plan_s: float, first_seed: int =
     t0, c0 = time.perf_counter(), _cpu_s()
     flights = fly_batch(scripts, config=config, seeds=seeds)
     wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
+    on_ground = sum(int(np.count_nonzero(f["truth"]["on_ground"])) for f in flights)
+    out_bytes = sum(
+        st.t.nbytes + sum(v.nbytes for v in st.fields.values()) for f in flights for st in f.streams.values()
+    )
     del flights
     return {
+        "ground_fraction": on_ground / steps,
+        "bytes_per_step": out_bytes / steps,
         "rtf": total / wall,
         "rtf_no_sensors": total / wall_ns,
         "us_no_sensors": wall_ns / steps * 1e6,
@@ -361,6 +385,47 @@ def batch_flights(config: SimConfig, size: int, plan_s: float, first_seed: int =
         "cpu_us_no_sensors": cpu_ns / steps * 1e6,
         "flight_s": total,
     }
+
+
+def normals_per_step(config: SimConfig) -> float:
+    """Normal draws per physics step of one flight: the sensor models' (their internal and output
+    clocks) and the controller's estimate errors (counted on a block of steps)."""
+    from sim.estimates import ControllerInputs, EstimatorParams
+    from sim.sensors import SensorSuiteModel, SensorSuiteParams
+
+    suite = SensorSuiteModel(SensorSuiteParams(), seed=0)
+    per_s = sum(
+        m.clock.rate_hz * (m.m * m.n_internal_noise + m.n_output_noise) for m in suite.models.values()
+    )
+    inputs = ControllerInputs(EstimatorParams(), config.dt, 0)
+
+    class Counting:  # the estimates' generator, counting what it draws
+        def __init__(self, rng: np.random.Generator) -> None:
+            self.rng, self.drawn = rng, 0
+
+        def standard_normal(self, size=None):
+            self.drawn += int(np.prod(size)) if size is not None else 1
+            return self.rng.standard_normal(size)
+
+    inputs.rng = counting = Counting(inputs.rng)
+    steps = 4 * inputs.BLOCK
+    inputs.errors(steps)
+    return per_s * config.dt + counting.drawn / steps
+
+
+def fixed_costs(repeats: int = 3) -> dict:
+    """This machine's cost of one normal draw (numpy's default generator, in bulk) and of the first
+    write of fresh memory (a 64 MB array, newly mapped each time), best of ``repeats``."""
+    rng = np.random.default_rng(0)
+    n = 2_000_000
+    ns_normal = _best(lambda: rng.standard_normal(n), repeats) / n * 1e9
+    size = 64 << 20
+
+    def first_write() -> None:
+        np.empty(size // 8).fill(1.0)
+
+    ns_per_kb = _best(first_write, repeats) / size * 1e9 * 1024
+    return {"ns_normal": ns_normal, "ns_per_kb": ns_per_kb}
 
 
 def _cpu_s() -> float:
