@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from flightlog.errors import FlightLogError
+from flightlog.errors import FlightLogError, FormatError
 
 EXIT_OK = 0
 EXIT_ERROR = 2
@@ -343,6 +343,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from sim.dataset import GenerateConfig, generate
 
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise FormatError(f"{out}: exists and is not a folder")
     data = out / "dataset"
     cfg = GenerateConfig(flights=args.flights, duration=args.duration, seed=args.seed, plan="manual")
     print(f"simulating {cfg.flights} manual flights of {cfg.duration:g} s (plus ground, takeoff, landing)")
@@ -385,11 +387,32 @@ def _one_line(exc: BaseException) -> str:
     return text or type(exc).__name__
 
 
+#: options whose value may begin with "-" (an effects spec such as ``-ground_effect,+wind``),
+#: which argparse would otherwise take for an option of its own
+_DASH_VALUE_OPTIONS = ("--effects",)
+
+
+def _join_dash_values(argv: list[str]) -> list[str]:
+    """``--effects -ground_effect`` as ``--effects=-ground_effect``, the form argparse accepts."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        tok = argv[i]
+        nxt = argv[i + 1] if i + 1 < len(argv) else None
+        if tok in _DASH_VALUE_OPTIONS and nxt and nxt.startswith("-") and not nxt.startswith("--"):
+            out.append(f"{tok}={nxt}")
+            i += 2
+        else:
+            out.append(tok)
+            i += 1
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``aio`` with ``argv`` (default ``sys.argv[1:]``) and return the exit status."""
     parser = build_parser()
     try:
-        args = parser.parse_args(None if argv is None else list(argv))
+        args = parser.parse_args(_join_dash_values(list(sys.argv[1:] if argv is None else argv)))
     except SystemExit as exc:  # --help (0) or a usage error (2), already printed by argparse
         return exc.code if isinstance(exc.code, int) else EXIT_ERROR
     try:

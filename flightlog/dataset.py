@@ -179,7 +179,12 @@ class Dataset:
         """
         root = Path(root)
         config_json = _json_normalised(dict(config), f"{root}: dataset config")
-        root.mkdir(parents=True, exist_ok=True)
+        if root.exists() and not root.is_dir():
+            raise FormatError(f"{root}: exists and is not a folder")
+        try:
+            root.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise FormatError(f"{root}: cannot create the folder: {exc.strerror or exc}") from None
         with _ManifestLock(root):
             if (root / MANIFEST_NAME).exists():
                 existing = _read_manifest(root)

@@ -294,9 +294,14 @@ def generate(
     # validate everything a worker would, before any work starts
     from .vehicle import SimConfig, load_vehicle
 
-    SimConfig.from_effects_spec(cfg.effects, vehicle=load_vehicle(overrides=cfg.vehicle or None))
+    sim_cfg = SimConfig.from_effects_spec(cfg.effects, vehicle=load_vehicle(overrides=cfg.vehicle or None))
     make_plan(cfg.plan, 0, cfg.duration, cfg.arena)
     check_memory(cfg, workers)
+    if log and sim_cfg.on("wind") and sim_cfg.vehicle.wind.mode == "off":
+        log(
+            "note: the wind effect is on, but the vehicle's wind mode is 'off', so there is no wind; "
+            'choose one in --config, e.g. [vehicle.wind] mode = "dryden"'
+        )
 
     root = Path(out)
     ds = Dataset.create(root, cfg.to_dict(), exist_ok=True)

@@ -264,6 +264,32 @@ def test_generate_bad_input_one_line_exit_2(tmp_path, capsys):
     assert len(err) == 1 and "--batch" in err[0] and "vehicle.mass" in err[0]
     for name in "abd":
         assert not (tmp_path / name).exists()
+    # an output path that is a file (or under one): one line, and the file is left as it was
+    afile = tmp_path / "afile"
+    afile.write_text("keep")
+    for cmd in (
+        ["generate", "--out", str(afile)],
+        ["generate", "--out", str(afile / "sub")],
+        ["demo", "--out", str(afile)],
+    ):
+        assert main(cmd) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"aio: error: {afile}") and "folder" in err[0]
+    assert afile.read_text() == "keep"
+
+
+def test_generate_effects_spec_as_written_in_the_readme(tmp_path, capsys):
+    """``--effects -ground_effect,+wind`` (a value starting with "-", the README's and the issue's
+    form) is taken as the spec, not as an unknown option; the flight's metadata records the
+    switches; wind switched on with its mode still 'off' is pointed out, as it blows nothing."""
+    argv = ["generate", "--out", str(tmp_path / "w"), "--flights", "1", "--duration", "1", "--plan", "hover"]
+    assert main([*argv, "--effects", "-ground_effect,+wind", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "wind mode is 'off'" in out and "[vehicle.wind]" in out
+    f = Dataset.open(tmp_path / "w").load("flight_0000")
+    effects = f.metadata["effects"]
+    assert effects["ground_effect"]["on"] is False and effects["wind"]["on"] is True
+    assert not np.any(f["truth"]["wind"])
 
 
 def test_generate_refuses_a_run_that_would_not_fit_in_memory(tmp_path, capsys, monkeypatch):
