@@ -78,7 +78,8 @@ _CHUNK_BYTES = 1 << 20
 
 @lru_cache(maxsize=1)
 def software_version() -> str:
-    """Installed version of the ``aio-testbed`` package, or ``"unknown"``."""
+    """Installed version of the ``aio-testbed`` package, or ``"unknown"`` (looked up once: every
+    saved file and every simulated flight's metadata records it)."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:

@@ -37,13 +37,13 @@ import numpy as np
 from flightlog import Stream
 from flightlog.errors import ValidationError
 from flightlog.frames import enu_from_ned, q_enu_flu_from_q_ned_frd
+from flightlog.storage import software_version
 
 from . import kernel as kernel_mod
 from .effects import wind as wind_fx
 from .simulator import (
     EffectFlags,
     _Record,
-    _software_version,
     _truth_rows,
     bus_voltage,
     truth_buffers,
@@ -383,7 +383,7 @@ class BatchSimulator:
         meta: dict[str, Any] = {
             "source": "sim",
             "seed": int(self._seeds[i]) if self._seeds is not None else None,
-            "software_version": _software_version(),
+            "software_version": software_version(),
         }
         meta.update(self.config.to_metadata())
         meta["truth_rate_hz"] = self.config.physics_rate_hz

@@ -55,7 +55,6 @@ Rotor samples outside the rotor table's grid are clamped to it and counted
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -72,6 +71,7 @@ from flightlog.frames import (
     ned_from_enu,
     q_enu_flu_from_q_ned_frd,
 )
+from flightlog.storage import software_version
 
 from . import kernel as kernel_mod
 from .effects import battery as battery_fx
@@ -797,7 +797,7 @@ class Simulator:
 
     def metadata(self) -> dict[str, Any]:
         """Flight metadata: source, seed and the full configuration (``SimConfig.to_metadata``)."""
-        meta: dict[str, Any] = {"source": "sim", "seed": self._seed, "software_version": _software_version()}
+        meta: dict[str, Any] = {"source": "sim", "seed": self._seed, "software_version": software_version()}
         meta.update(self.config.to_metadata())
         meta["truth_rate_hz"] = self.config.physics_rate_hz
         return meta
@@ -920,16 +920,6 @@ def _q_ned_frd_fast(w: float, x: float, y: float, z: float) -> np.ndarray:
     qw, qx, qy, qz = -(w + z), -(x + y), y - x, z - w
     k = _SQRT_HALF if qw >= 0.0 else -_SQRT_HALF
     return np.array([qw * k, qx * k, qy * k, qz * k])
-
-
-@functools.cache
-def _software_version() -> str:
-    try:
-        from importlib.metadata import version
-
-        return version("aio-testbed")
-    except Exception:  # noqa: BLE001 - not installed as a distribution
-        return "unknown"
 
 
 def _quat_z_to(axis: np.ndarray) -> np.ndarray:
