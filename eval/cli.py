@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from flightlog.errors import FlightLogError, FormatError
+from flightlog.errors import FlightLogError
 
 EXIT_OK = 0
 EXIT_ERROR = 2
@@ -340,11 +340,10 @@ def add_demo_parser(subparsers: argparse._SubParsersAction) -> None:
 def cmd_demo(args: argparse.Namespace) -> int:
     from eval.plots import plot_flight_summary
     from eval.view import write_recording
+    from flightlog.storage import make_folder
     from sim.dataset import GenerateConfig, generate
 
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise FormatError(f"{out}: exists and is not a folder")
+    out = make_folder(args.out)  # before the simulation: a bad --out is said at once
     data = out / "dataset"
     cfg = GenerateConfig(flights=args.flights, duration=args.duration, seed=args.seed, plan="manual")
     print(f"simulating {cfg.flights} manual flights of {cfg.duration:g} s (plus ground, takeoff, landing)")

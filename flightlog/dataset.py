@@ -35,7 +35,7 @@ from typing import Any
 
 from .errors import ChecksumError, FormatError, ValidationError
 from .flight import Flight
-from .storage import load_flight, save_flight, software_version
+from .storage import load_flight, make_folder, save_flight, software_version
 
 try:  # POSIX advisory locks for writers in other processes
     import fcntl
@@ -179,12 +179,7 @@ class Dataset:
         """
         root = Path(root)
         config_json = _json_normalised(dict(config), f"{root}: dataset config")
-        if root.exists() and not root.is_dir():
-            raise FormatError(f"{root}: exists and is not a folder")
-        try:
-            root.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise FormatError(f"{root}: cannot create the folder: {exc.strerror or exc}") from None
+        make_folder(root)
         with _ManifestLock(root):
             if (root / MANIFEST_NAME).exists():
                 existing = _read_manifest(root)

@@ -88,6 +88,19 @@ def software_version() -> str:
         return "unknown"
 
 
+def make_folder(path: str | os.PathLike[str]) -> Path:
+    """``path`` as a folder, created with its parents if needed; a path that is a file, or lies
+    under one, raises one :class:`FormatError` line naming it."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise FormatError(f"{path}: exists and is not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise FormatError(f"{path}: cannot create the folder: {exc.strerror or exc}") from None
+    return path
+
+
 # ---------------------------------------------------------------------------------------- writing
 def _chunks_for(shape: tuple[int, ...], itemsize: int) -> tuple[int, ...] | None:
     """Chunk shape of about ``_CHUNK_BYTES`` along the sample axis (None if a dim is zero)."""
