@@ -10,21 +10,51 @@ rate.
 Equations, as implemented (``R`` the attitude filter's estimate, :mod:`observer.attitude`;
 ``k0 = (0, 0, 1)``; ``A_imu = g k0 + R (a_m - b_a)``; ``z_b = P0_z - h`` the barometric
 down-position, ``h`` the pressure altitude of :mod:`flightlog.pressure_altitude` above the first
-on-ground samples)::
+on-ground samples), in the default reading (``accel_bias_in_air="combined"``,
+``baro_bias_order=1``; both below)::
 
     on the ground                         in the air
     dP/dt   = V                           dP/dt   = V - k2 F e_h
-    dV/dt   = A_imu - k1 V                dV/dt   = A - k3 e_v,  A = alpha A_imu + (1 - alpha) a_p
+    dV/dt   = A_imu - k1 V                dV/dt   = A - k3 e_v
+                                          A = alpha A_imu + (1 - alpha) (a_p - R b_a)
     db_a/dt = R^T k0 V                    db_a/dt = R^T (k4 e_v + k5 F e_h)
-    (b_w, b_b, db_b/dt held)              db_w/dt = -k6 e_v
-                                          db_b/dt = d_b,  dd_b/dt = -beta k5_z e_h
+    (b_w, b_b held)                       db_w/dt = -k6 e_v
+                                          db_b/dt = -beta k5_z e_h
 
     e_v = V + b_w - R v_w      (velocity residual; v_w the velocity estimator's body-frame output)
     e_h = P_z + b_b - z_b      (barometer residual, a scalar on the z axis: F = diag(0, 0, 1))
 
-with Table I's gains as defaults (:class:`ObserverGains`), read as gains per IMU sample
+and as printed in the paper (``accel_bias_in_air="alpha"`` or ``"paper"``, ``baro_bias_order=2``):
+``A = alpha A_imu + (1 - alpha) a_p`` and ``db_b/dt = d_b, dd_b/dt = -beta k5_z e_h``, with
+Table I's gains as defaults (:class:`ObserverGains`), read as gains per IMU sample
 (``gain_units``, below). Readings of the paper, and why:
 
+* **The default reading: the barometer bias of first order, the accelerometer bias acting on the
+  whole in-air acceleration.** The paper's text says the barometer bias "is set as a first-order
+  equation", its equation has ``dd b_b``; and with its ``alpha = 0`` the printed ``A`` leaves
+  ``b_a`` out of the in-air loop while its update ``k4 e_v + k5 e_h`` runs there. As printed, the
+  vertical loop has a direction no measurement sees (next bullets: a constant ``V_z`` error
+  balanced by ``b_w`` with ``b_b`` ramping) and nothing feeds the barometer back into ``V`` when
+  ``alpha = 0``: an acceleration-estimator bias ``delta_z`` ramps ``V_z`` at ``delta_z k6 / (k3 +
+  k6)``. With ``b_b`` first order (``db_b/dt = -beta k5 e_h``, the text) and ``b_a`` subtracted
+  from the combined ``A`` (so that its in-air update acts, and with ``alpha = 0`` estimates the
+  acceleration estimator's bias in the body frame), the barometer anchors the height and the
+  loop has no growing or neutral vertical velocity mode (``tests/test_observer.py``). Chosen on
+  12 train/val flights of the 203 s manual dataset (``aio dataset`` seed 15; flight_0000, 0001,
+  0003, 0004, 0006, 0007, 0010, 0011, 0012, 0013, 0015, 0016) with the default models, final
+  drift median / worst: as printed 27.9 / 120.1 m (vertical error -120 m at worst); ``alpha = 1``
+  as printed 7.6 / 25.2 m; combined bias with the second-order ``b_b`` 12.6 / 37.4 m; first-order
+  ``b_b`` with the bias frozen at ``alpha = 0`` 9.7 / 21.6 m; both (the default) 3.0 / 4.8 m, the
+  vertical error below 1.1 m on every flight, the rest horizontal (the velocity estimator's
+  horizontal bias, which nothing observes). ``k6_z`` 0, 0.001, 0.02 instead of Table I's 0.005
+  gave 3.3 / 5.5, 3.0 / 4.9, 3.4 / 4.4 m: Table I's kept. Trade-off: a jump of the barometer's
+  altitude now moves the position (the barometer is trusted for the height; as printed the
+  second-order bias took it). Stability (eigenvalues of the one-sample update, measured): at 100,
+  200 and 400 Hz with gains per sample every mode is inside or on the unit circle; at 50 Hz one
+  grows (+0.0052 1/s), and with gains per second one grows at every rate (+0.077 1/s at 400 Hz),
+  so :func:`check_stable_reading` refuses those combinations with one error line (the printed
+  reading stays available for them). The figures of the bullets below were measured with the
+  printed reading (before this one was chosen) unless they say otherwise.
 * **Units of Table I's gains: per IMU sample** (``gain_units="per_sample"``, the default; the
   continuous-time reading, gains in 1/s, stays selectable as ``"per_second"``). Table I gives no
   units. Per sample, every correction ``k e`` of the equations above is applied once per IMU
@@ -169,6 +199,8 @@ E = (1.0, 1.0, 1.0)
 F = (0.0, 0.0, 1.0)
 #: the readings of Table I's gains (module docstring)
 GAIN_UNITS = ("per_sample", "per_second")
+#: readings of the in-air accelerometer-bias update (module docstring)
+ACCEL_BIAS_IN_AIR = ("alpha", "paper", "combined")
 
 
 def _scaled(k: float, m: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -205,10 +237,13 @@ class ObserverConfig:
     dead_reckoning: bool = False  # IMU-only: no correction at all, attitude filter unchanged
     #: in-air accelerometer-bias update: "paper" (as printed) or "alpha" (scaled by alpha: frozen
     #: when alpha = 0, where b_a does not act in the air; module docstring)
-    accel_bias_in_air: str = "alpha"
+    accel_bias_in_air: str = "combined"
     #: units of Table I's gains k0..k6 (and of beta k5): "per_sample" (each correction k e applied
     #: once per IMU sample, the paper's 400 Hz) or "per_second" (continuous-time gains, 1/s)
     gain_units: str = "per_sample"
+    #: order of the barometer-bias model: 2 (the paper's equation, a bias with a rate) or 1 (the
+    #: paper's text, "a first-order equation": db_b/dt = -beta k5 e_h)
+    baro_bias_order: int = 1
     gravity: float = G0
 
     def to_dict(self) -> dict:
@@ -296,11 +331,16 @@ def parameter_vector(config: ObserverConfig, init: InitialState) -> np.ndarray:
     p[core.P_USE_NET_ACC_ATT] = float(config.attitude.use_network_acceleration)
     p[core.P_DEAD_RECKONING] = float(config.dead_reckoning)
     p[core.P_USE_NET_STATUS] = float(config.use_network_status)
-    if config.accel_bias_in_air not in ("paper", "alpha"):
+    if config.accel_bias_in_air not in ACCEL_BIAS_IN_AIR:
         raise ValidationError(
-            f"observer: accel_bias_in_air must be 'paper' or 'alpha', got {config.accel_bias_in_air!r}"
+            f"observer: accel_bias_in_air must be one of {', '.join(ACCEL_BIAS_IN_AIR)}, "
+            f"got {config.accel_bias_in_air!r}"
         )
-    p[core.P_BA_AIR_GAIN] = 1.0 if config.accel_bias_in_air == "paper" else g.alpha
+    p[core.P_BA_AIR_GAIN] = g.alpha if config.accel_bias_in_air == "alpha" else 1.0
+    p[core.P_BA_COMBINED] = 1.0 if config.accel_bias_in_air == "combined" else 0.0
+    if config.baro_bias_order not in (1, 2):
+        raise ValidationError(f"observer: baro_bias_order must be 1 or 2, got {config.baro_bias_order!r}")
+    p[core.P_BB_FIRST_ORDER] = 1.0 if config.baro_bias_order == 1 else 0.0
     if config.gain_units not in GAIN_UNITS:
         raise ValidationError(
             f"observer: gain_units must be one of {', '.join(GAIN_UNITS)}, got {config.gain_units!r}"
@@ -475,6 +515,33 @@ def flight_initial_state(
     )
 
 
+#: lowest IMU rate (Hz) at which the default reading is stable with Table I's gains per sample
+MIN_RATE_COMBINED_HZ = 100.0
+
+
+def check_stable_reading(config: ObserverConfig, t_imu: np.ndarray, where: str = "flight") -> None:
+    """Refuse the combinations of readings whose in-air loop grows (module docstring): the
+    combined accelerometer bias with gains per second (a mode at +0.077 1/s at 400 Hz), or with
+    gains per sample below :data:`MIN_RATE_COMBINED_HZ` (+0.0052 1/s at 50 Hz), both measured on
+    the compiled update (``tests/test_observer.py``)."""
+    if config.accel_bias_in_air != "combined":
+        return
+    printed = "accel_bias_in_air='alpha', baro_bias_order=2"
+    if config.gain_units == "per_second":
+        raise ValidationError(
+            f"{where}: observer: gain_units='per_second' with accel_bias_in_air='combined' is "
+            f"unstable (a growing in-air mode); use the printed reading ({printed}) with it"
+        )
+    if len(t_imu) > 10:
+        rate = 1.0 / float(np.median(np.diff(t_imu)))
+        if rate < MIN_RATE_COMBINED_HZ:
+            raise ValidationError(
+                f"{where}: observer: IMU at {rate:.0f} Hz; Table I's gains per sample with "
+                f"accel_bias_in_air='combined' are stable from {MIN_RATE_COMBINED_HZ:.0f} Hz up; "
+                f"resample the IMU or use the printed reading ({printed})"
+            )
+
+
 def run_observer_rows(
     flight: Flight,
     config: ObserverConfig | None = None,
@@ -487,6 +554,8 @@ def run_observer_rows(
     (``init``: given instead of computed from the first samples)."""
     config = config or ObserverConfig()
     inputs = observer_inputs(flight, config, network)
+    if network is not None and not config.dead_reckoning and np.any(inputs.net_pg < config.p_air):
+        check_stable_reading(config, inputs.t_imu, _where(flight))
     if init is None:
         init = flight_initial_state(flight, config, inputs, position)
     p = parameter_vector(config, init)

@@ -69,7 +69,9 @@ P_DEAD_RECKONING = 37  # 1: no correction at all (IMU-only dead reckoning)
 P_USE_NET_STATUS = 38  # 1: status from the network; 0: stays as initialised
 P_BA_AIR_GAIN = 39  # factor of the in-air accelerometer-bias update (1: the paper's; alpha: observable part)
 P_PER_SAMPLE = 40  # 1: the gains k0..k6 and beta k5 are per IMU sample (a step of k e), 0: per second
-N_PARAM = 41
+P_BA_COMBINED = 41  # 1: in the air b_a is the bias of the combined acceleration A (subtracted from both terms)
+P_BB_FIRST_ORDER = 42  # 1: the barometer bias is first order (db_b/dt = -beta k5 e_h, no rate state)
+N_PARAM = 43
 
 
 @njit(cache=True, nogil=True)
@@ -186,10 +188,12 @@ def status_step(s, p, t):
 
 
 @njit(cache=True, nogil=True)
-def _axis_rates(s, p, i, mode, a_imu, v_meas, e_h, have_net, gs):
+def _axis_rates(s, p, i, mode, a_imu, v_meas, e_h, have_net, gs, rba):
     """Rates of position, velocity, accelerometer bias (NED) and velocity-estimator bias of one NED
     axis ``i``: ``mode`` 0 dead reckoning, 1 on the ground, 2 in the air (module ``observer.aio``);
-    every gain ``k*`` is multiplied by ``gs`` (1 for gains per second, ``1 / dt`` per sample)."""
+    every gain ``k*`` is multiplied by ``gs`` (1 for gains per second, ``1 / dt`` per sample);
+    ``rba`` the NED accelerometer bias ``(R b_a)_i`` (removed from the estimator's share too when
+    ``P_BA_COMBINED``)."""
     v = s[S_VEL + i]
     if mode == 0:
         return v, a_imu, 0.0, 0.0
@@ -199,7 +203,10 @@ def _axis_rates(s, p, i, mode, a_imu, v_meas, e_h, have_net, gs):
     acc = a_imu
     if have_net:
         e_v = v + s[S_BW + i] - v_meas
-        acc = p[P_ALPHA] * a_imu + (1.0 - p[P_ALPHA]) * s[S_NET_ACC + i]
+        a_net = s[S_NET_ACC + i]
+        if p[P_BA_COMBINED] > 0.5:
+            a_net -= rba
+        acc = p[P_ALPHA] * a_imu + (1.0 - p[P_ALPHA]) * a_net
     return (
         v - gs * p[P_K2 + i] * e_h,
         acc - gs * p[P_K3 + i] * e_v,
@@ -234,14 +241,17 @@ def observer_step(s, p, dt, accel):
     have_net = s[S_HAVE_NET] > 0.5
     vx, vy, vz = rotate(qw, qx, qy, qz, s[S_NET_VB], s[S_NET_VB + 1], s[S_NET_VB + 2])
     # every rate from the state before the step (forward Euler), then the update
-    rx = _axis_rates(s, p, 0, mode, ax, vx, 0.0, have_net, gs)
-    ry = _axis_rates(s, p, 1, mode, ay, vy, 0.0, have_net, gs)
-    rz = _axis_rates(s, p, 2, mode, az, vz, e_h, have_net, gs)
+    bx, by, bz = rotate(qw, qx, qy, qz, s[S_BA], s[S_BA + 1], s[S_BA + 2])
+    rx = _axis_rates(s, p, 0, mode, ax, vx, 0.0, have_net, gs, bx)
+    ry = _axis_rates(s, p, 1, mode, ay, vy, 0.0, have_net, gs, by)
+    rz = _axis_rates(s, p, 2, mode, az, vz, e_h, have_net, gs, bz)
     dba = rotate_inverse(qw, qx, qy, qz, rx[2], ry[2], rz[2])
     if mode == 2:
         dba = (dba[0] * p[P_BA_AIR_GAIN], dba[1] * p[P_BA_AIR_GAIN], dba[2] * p[P_BA_AIR_GAIN])
     ddbb = -gs * p[P_BETA] * p[P_K5 + 2] * e_h if mode == 2 else 0.0
     dbb = s[S_DBB] if mode == 2 else 0.0
+    if p[P_BB_FIRST_ORDER] > 0.5:
+        dbb, ddbb = ddbb, 0.0
     for i, r in enumerate((rx, ry, rz)):
         s[S_POS + i] += r[0] * dt
         s[S_VEL + i] += r[1] * dt

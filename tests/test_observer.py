@@ -125,23 +125,32 @@ def test_initial_attitude_from_gravity_and_field():
     assert np.max(np.abs(attitude_errors_deg(q[None], r.as_quat(scalar_first=True)[None]))) < 1e-9
 
 
-@pytest.mark.parametrize("gain_units", ["per_sample", "per_second"])
-def test_zero_noise_truth_inputs_give_near_zero_drift(gain_units):
+PRINTED = {"accel_bias_in_air": "alpha", "baro_bias_order": 2}  # the paper's equations as printed
+
+
+@pytest.mark.parametrize(
+    "gain_units,reading", [("per_sample", {}), ("per_sample", PRINTED), ("per_second", PRINTED)]
+)
+def test_zero_noise_truth_inputs_give_near_zero_drift(gain_units, reading):
     fl = synthetic_flight(duration=60.0)
-    cfg = dataclasses.replace(CFG, gain_units=gain_units)
+    cfg = dataclasses.replace(CFG, gain_units=gain_units, **reading)
     est = run_observer(fl, cfg)
     tr = fl["truth"]
     err = est["position"] - tr["position"]
     # the path spans ~10 m over 60 s; exact inputs leave only forward Euler at 400 Hz and the
     # zero-order hold of the 100 Hz network outputs (a delay of 1.5 IMU samples on average).
-    # Horizontally: 5 mm measured with either reading. Vertically the in-air loop has a direction
-    # no measurement sees (a constant V_z error balanced by b_w, the barometer bias ramping with
-    # it: module observer.aio); the hold's residual during the takeoff excites it and the height
-    # error then grows linearly: 1.8 cm at 60 s with gains per second, 21 cm with gains per
-    # sample (whose k6 = 2 1/s lets b_w take the residual 400 times faster); bounds at ~1.5x
-    assert np.max(np.linalg.norm(err[:, :2], axis=1)) < 0.01
-    assert np.max(np.abs(err[:, 2])) < (0.3 if gain_units == "per_sample" else 0.03)
-    if gain_units == "per_sample":
+    # Horizontally: 5-8 mm measured with every reading. Vertically, with the equations as printed
+    # the in-air loop has a direction no measurement sees (a constant V_z error balanced by b_w,
+    # the barometer bias ramping with it: module observer.aio); the hold's residual during the
+    # takeoff excites it and the height error then grows linearly: 1.8 cm at 60 s with gains per
+    # second, 21 cm with gains per sample (whose k6 = 2 1/s lets b_w take the residual 400 times
+    # faster). The default reading (first-order b_b, b_a on the combined acceleration) has no
+    # such direction: 2 mm measured. Bounds at ~1.5x
+    assert np.max(np.linalg.norm(err[:, :2], axis=1)) < 0.012
+    printed = bool(reading)
+    bound_z = (0.3 if gain_units == "per_sample" else 0.03) if printed else 0.005
+    assert np.max(np.abs(err[:, 2])) < bound_z
+    if gain_units == "per_sample" and printed:
         ve = est["velocity"][-1, 2] - tr["velocity"][-1, 2]
         assert ve == pytest.approx(-est["velocity_bias"][-1, 2], abs=2e-4)  # the direction above
     # the corrections use 4-sample means of the accelerometer and magnetometer while the vehicle
@@ -180,6 +189,26 @@ def test_constant_accelerometer_bias_on_the_ground_is_estimated():
     assert est["velocity"][-1, 2] == pytest.approx((b[2] - ba[-1, 2]) * dt / 0.9, rel=0.05, abs=1e-7)
 
 
+def _baro_jump_flight(duration: float, imu_hz: float) -> Flight:
+    # hovering (network: in the air, at rest); the barometer's altitude jumps by +1 m at 5 s
+    fl = synthetic_flight(
+        duration=duration,
+        imu_hz=imu_hz,
+        ground_s=1.0,
+        moving=False,
+        baro_offset=lambda t: np.where(t > 5.0, 1.0, 0.0),
+    )
+    net = fl["network"]
+    return fl.with_stream(
+        Stream(
+            "network",
+            net.t,
+            {**net.fields, "on_ground_probability": np.where(net.t > 1.0, 0.0, 1.0)},
+            net.specs,
+        )
+    )
+
+
 @pytest.mark.parametrize(
     "gain_units, imu_hz, duration, transient",
     [
@@ -190,25 +219,10 @@ def test_constant_accelerometer_bias_on_the_ground_is_estimated():
         ("per_second", 50.0, 2500.0, 0.6),
     ],
 )
-def test_barometer_offset_in_the_air_is_absorbed_by_its_bias(gain_units, imu_hz, duration, transient):
-    # hovering (network: in the air, at rest); the barometer's altitude jumps by +1 m at 5 s
-    fl = synthetic_flight(
-        duration=duration,
-        imu_hz=imu_hz,
-        ground_s=1.0,
-        moving=False,
-        baro_offset=lambda t: np.where(t > 5.0, 1.0, 0.0),
-    )
-    net = fl["network"]
-    fl = fl.with_stream(
-        Stream(
-            "network",
-            net.t,
-            {**net.fields, "on_ground_probability": np.where(net.t > 1.0, 0.0, 1.0)},
-            net.specs,
-        )
-    )
-    cfg = dataclasses.replace(CFG, gain_units=gain_units)
+def test_printed_barometer_bias_absorbs_an_offset(gain_units, imu_hz, duration, transient):
+    """The paper's equations as printed: the second-order bias takes a barometer jump."""
+    fl = _baro_jump_flight(duration, imu_hz)
+    cfg = dataclasses.replace(CFG, gain_units=gain_units, **PRINTED)
     est = run_observer(fl, cfg)
     assert not est["on_ground"][-1]
     # a +1 m altitude reads as z_b = -1 m; the bias takes it (b_b -> -1 m), the position does not
@@ -221,14 +235,34 @@ def test_barometer_offset_in_the_air_is_absorbed_by_its_bias(gain_units, imu_hz,
     assert np.max(np.abs(nob["position"][:, 2])) < 1e-6
 
 
-@pytest.mark.parametrize("gain_units", ["per_sample", "per_second"])
-def test_streaming_equals_bulk(gain_units):
+def test_first_order_barometer_bias_keeps_the_height_on_the_barometer():
+    """The default reading (first-order b_b, b_a on the combined acceleration): the barometer
+    anchors the height, so a jump of its altitude moves the position; the velocity estimator's
+    vertical bias b_w takes the disagreement with the network (at rest) meanwhile and returns to
+    zero. Measured at 400 Hz: -0.86 m at 1 s after the jump, overshoot to -1.13 m, -0.9998 m at
+    119 s, b_b and b_w within 3 mm of zero and V_z 3 mm/s at the end (slowest mode 0.042 1/s)."""
+    fl = _baro_jump_flight(120.0, 400.0)
+    est = run_observer(fl, CFG)
+    assert not est["on_ground"][-1]
+    assert est["position"][-1, 2] == pytest.approx(-1.0, abs=0.01)
+    assert np.max(np.abs(est["position"][:, 2])) < 1.2
+    assert abs(est["baro_bias"][-1]) < 0.01
+    assert abs(est["velocity"][-1, 2]) < 0.01
+    assert abs(est["velocity_bias"][-1, 2]) < 0.01
+    nob = run_observer(fl, dataclasses.replace(CFG, use_baro=False))
+    assert np.max(np.abs(nob["position"][:, 2])) < 1e-6
+
+
+@pytest.mark.parametrize(
+    "gain_units,reading", [("per_sample", {}), ("per_sample", PRINTED), ("per_second", PRINTED)]
+)
+def test_streaming_equals_bulk(gain_units, reading):
     fl = synthetic_flight(
         duration=20.0,
         accel_bias=lambda t: np.tile([0.05, -0.02, 0.1], (len(t), 1)),
         gyro_bias=(0.002, -0.001, 0.003),
     )
-    cfg = dataclasses.replace(CFG, gain_units=gain_units)
+    cfg = dataclasses.replace(CFG, gain_units=gain_units, **reading)
     bulk = run_observer(fl, cfg)
     inputs = observer_inputs(fl, cfg)
     obs = AIOObserver(flight_initial_state(fl, cfg, inputs), cfg)
@@ -361,22 +395,39 @@ def test_per_sample_in_air_loop_is_stable(alpha):
 
     cfg = ObserverConfig(gains=ObserverGains(alpha=alpha))  # Table I, gains per sample (default)
     assert cfg.gain_units == "per_sample"
+    assert (cfg.accel_bias_in_air, cfg.baro_bias_order) == ("combined", 1)
+    lam = np.linalg.eigvals(_in_air_update_matrix(cfg))
+    mag = np.abs(lam)
+    assert mag.max() < 1.0 + 1e-9
+    # the modes at 1 are the directions no measurement sees: horizontal position (2), the
+    # horizontal velocity-estimator biases (k6 = 0 there: 2), a constant vertical position offset
+    # balanced by b_b (1), and the rate d_b that the first-order barometer bias does not use (1);
+    # the vertical velocity and b_a in every axis decay, for alpha = 0 as for alpha = 1
+    assert np.sum(mag > 1.0 - 1e-5) == 6
+    decaying = np.sort(mag[mag <= 1.0 - 1e-5])
+    # slowest measured: 0.999894 per sample (0.042 1/s, the horizontal b_a / V loop)
+    assert decaying.max() < 1.0 - 5e-5
+
+
+@pytest.mark.parametrize("alpha", [0.0, 1.0])
+def test_per_sample_printed_equations_leave_a_vertical_pair(alpha):
+    """The paper's equations as printed (second-order b_b, b_a acting on the IMU term only): a
+    Jordan pair at 1 in the vertical loop (a constant V_z error balanced by b_w, with b_b
+    ramping), and for alpha = 0 a b_a that neither acts nor moves in the air (3 modes)."""
+    from observer import ObserverGains
+
+    cfg = ObserverConfig(gains=ObserverGains(alpha=alpha), accel_bias_in_air="alpha", baro_bias_order=2)
     lam = np.linalg.eigvals(_in_air_update_matrix(cfg))
     mag = np.abs(lam)
     # no mode grows (a Jordan pair at 1 splits by ~sqrt(eps) in eigvals, hence the 1e-6)
     assert mag.max() < 1.0 + 1e-6
-    # the modes at 1 are the directions no measurement sees: horizontal position (2), the
-    # horizontal velocity-estimator biases (k6 = 0 there: 2), the vertical pair of a constant V_z
-    # error balanced by b_w with b_b ramping (2), and for alpha = 0 the accelerometer bias, which
-    # then neither acts nor (accel_bias_in_air = "alpha") moves (3); every other mode decays
     n_unit = 6 + (3 if alpha == 0.0 else 0)
     assert np.sum(mag > 1.0 - 1e-5) == n_unit
-    # the horizontal velocity follows the velocity estimator with 1 - k3 = 0.99 per sample (the
-    # discrete pole; alpha = 1 moves it by the accelerometer-bias loop k4 dt)
     decaying = np.sort(mag[mag <= 1.0 - 1e-5])
     # slowest measured: 0.99947 per sample (0.21 1/s, a b_b mode) for alpha = 0, 0.99974 for 1
     assert decaying.max() < 1.0 - 1e-4
     if alpha == 0.0:
+        # the horizontal velocity follows the velocity estimator with 1 - k3 = 0.99 per sample
         assert np.sum(np.isclose(lam, 0.99, atol=1e-9)) == 2
 
 
@@ -387,6 +438,17 @@ def test_per_second_gains_with_alpha_one_are_unstable():
 
     cfg = ObserverConfig(gains=ObserverGains(alpha=1.0), gain_units="per_second")
     assert np.abs(np.linalg.eigvals(_in_air_update_matrix(cfg))).max() > 1.0 + 1e-5
+
+
+def test_unstable_readings_are_refused():
+    fl = synthetic_flight(duration=5.0)
+    with pytest.raises(FlightLogError, match="unstable"):
+        run_observer(fl, dataclasses.replace(CFG, gain_units="per_second"))
+    slow = synthetic_flight(duration=5.0, imu_hz=50.0)
+    with pytest.raises(FlightLogError, match="50 Hz"):
+        run_observer(slow, CFG)
+    # the printed reading runs at 50 Hz
+    assert np.isfinite(run_observer(slow, dataclasses.replace(CFG, **PRINTED))["position"]).all()
 
 
 def test_unknown_gain_units_are_refused():
