@@ -37,11 +37,29 @@ continuous, with no quaternion sign ambiguity and no yaw wrap.
 The clock starts at the first grid point at or after the latest first sample of the streams read
 and ends at the last grid point at or before the earliest last sample.
 
-Targets (from ``truth``, at ``t_k``)
-----------------------------------
+Targets (from ``truth``, at ``t_k``; from ``mocap`` in a log without simulator truth)
+-------------------------------------------------------------------------------------
 ``velocity_body``: ``truth.velocity`` (NED) rotated into the body by ``truth.q`` (FRD);
 ``acceleration_ned``: ``truth.acceleration`` (NED, kinematic); ``on_ground``: ``truth.on_ground``.
 Continuous targets are interpolated linearly (``q`` by slerp) at ``t_k``, the label is held.
+A real log has no ``truth``: its ground truth is the ``mocap`` stream (issue 16), and the targets
+come from there: ``mocap.velocity`` rotated by ``mocap.q``; ``mocap.acceleration`` (DIDO's
+``gt_acc``) or else the central difference of ``mocap.velocity``; on-ground labels from motors and
+height (:func:`ground_labels`, i.e. :mod:`flightlog.status_labels`). Which source each flight's
+targets came from is kept with its features (``metadata[fid]["targets"]``,
+:func:`target_sources`) and printed by ``aio train``.
+
+Substitutes (real logs)
+-----------------------
+Real logs offer other inputs than the paper's testbed: rotor speed (``esc.rpm``) or motor PWM
+(``esc.pwm``) instead of the ESC command, the log's ``mocap.q`` instead of an onboard ``attitude``
+estimate, no anemometers, no battery monitor, no barometer, no IMU. :func:`apply_substitutes` rewrites a
+definition for such choices (:data:`SUBSTITUTES`; ``aio train --features motors=rpm,attitude=mocap,
+anemometer=none,battery=none``), and the choices are part of the definition saved with a model
+(``"substitutes"``), so a model reads what it was trained on, and a flight that lacks one of its
+inputs is refused with one error naming them (:func:`check_inputs`). A battery declared constant
+(``battery=11.1:2.0``) becomes channels of op ``constant`` (the same input width as the paper's
+definition, e.g. to fine-tune a model that read a battery); the streaming form does not take them.
 
 Standardisation (:class:`Normaliser`): per-column mean and standard deviation of the inputs (and of
 regression targets) over the train split's samples only; saved with the model.
@@ -210,27 +228,88 @@ OPS: dict[str, Op] = {
 
 
 # ---------------------------------------------------------------------------------- targets
+def _src(flight: Flight) -> str:
+    return str(flight.metadata.get("source", "flight"))
+
+
+def _has(flight: Flight, need: str) -> bool:
+    name, _, fld = need.partition(".")
+    return name in flight.streams and (not fld or fld in flight.streams[name].fields)
+
+
 def target_velocity_body(flight: Flight, t: np.ndarray) -> np.ndarray:
-    """``truth.velocity`` (NED) rotated into the body (FRD) by ``truth.q``, at ``t``."""
-    flight.require("truth.velocity", "truth.q")
-    tr = flight["truth"]
+    """``truth.velocity`` (NED) rotated into the body (FRD) by ``truth.q``, at ``t``; a log without
+    simulator truth: ``mocap.velocity`` rotated by ``mocap.q``."""
+    src = "truth" if _has(flight, "truth.velocity") else "mocap"
+    flight.require(f"{src}.velocity", f"{src}.q")
+    tr = flight[src]
     v = resample_field(tr.t, tr["velocity"], t, "linear")
     q = resample_field(tr.t, tr["q"], t, "quat")
     return Rotation.from_quat(q, scalar_first=True).apply(v, inverse=True)
 
 
 def target_acceleration_ned(flight: Flight, t: np.ndarray) -> np.ndarray:
-    """``truth.acceleration`` (kinematic, NED), at ``t``."""
-    flight.require("truth.acceleration")
-    tr = flight["truth"]
-    return resample_field(tr.t, tr["acceleration"], t, "linear").reshape(len(t), 3)
+    """``truth.acceleration`` (kinematic, NED), at ``t``. A log without simulator truth:
+    ``mocap.acceleration`` where the source gives it (DIDO's ``gt_acc``), else the central
+    difference of ``mocap.velocity`` (``numpy.gradient`` on the mocap's own times)."""
+    for need in ("truth.acceleration", "mocap.acceleration"):
+        if _has(flight, need):
+            s = flight[need.split(".")[0]]
+            return resample_field(s.t, s["acceleration"], t, "linear").reshape(len(t), 3)
+    if _has(flight, "mocap.velocity"):
+        s = flight["mocap"]
+        a = np.gradient(np.asarray(s["velocity"], np.float64), s.t, axis=0)
+        return resample_field(s.t, a, t, "linear").reshape(len(t), 3)
+    flight.require("truth.acceleration")  # raises, naming what is missing
+    raise AssertionError  # pragma: no cover
+
+
+def ground_labels(flight: Flight, t: np.ndarray) -> np.ndarray:
+    """On-ground labels (0/1) at ``t`` of a log without simulator truth, from motors and height:
+    :func:`flightlog.status_labels.status_labels` (the one rule the evaluation uses too; its
+    docstring gives the thresholds and their sources), as a :class:`MissingStreamError` when the
+    log has neither a position nor motors."""
+    from flightlog.status_labels import status_labels
+
+    try:
+        return status_labels(flight, np.asarray(t, np.float64)).on_ground.astype(np.float64)
+    except ValueError as exc:
+        raise MissingStreamError(f"{exc} (on-ground labels of the features)") from None
 
 
 def target_on_ground(flight: Flight, t: np.ndarray) -> np.ndarray:
-    """``truth.on_ground`` held at ``t``, as 0/1 (one column)."""
-    flight.require("truth.on_ground")
+    """``truth.on_ground`` held at ``t``, as 0/1 (one column); a log without simulator truth: the
+    labels from motors and height (:func:`ground_labels`)."""
+    if not _has(flight, "truth.on_ground"):
+        return ground_labels(flight, t).reshape(-1, 1)
     tr = flight["truth"]
     return resample_field(tr.t, np.asarray(tr["on_ground"]).astype(np.float64), t, "hold").reshape(-1, 1)
+
+
+def target_sources(flight: Flight, target_op: str) -> dict[str, str]:
+    """Where the targets of a flight come from: ``{"target": ..., "on_ground": ...}``, e.g.
+    ``truth.acceleration`` or ``mocap.acceleration`` / ``labels from motors and height``."""
+    if target_op == "velocity_body":
+        tgt = "truth.velocity" if _has(flight, "truth.velocity") else "mocap.velocity (rotated by mocap.q)"
+    elif target_op == "acceleration_ned":
+        tgt = next(
+            (n for n in ("truth.acceleration", "mocap.acceleration") if _has(flight, n)),
+            "mocap.velocity (differentiated)",
+        )
+    else:
+        tgt = ""
+    if _has(flight, "truth.on_ground"):
+        og = "truth.on_ground"
+    else:
+        from flightlog.status_labels import status_labels
+
+        try:
+            og = f"labels from {status_labels(flight).source}"
+        except ValueError:
+            og = "no labels (neither mocap.position nor motors)"
+    if target_op == "on_ground":
+        tgt = og
+    return {"target": tgt, "on_ground": og}
 
 
 TARGETS: dict[str, Callable[[Flight, np.ndarray], np.ndarray]] = {
@@ -304,6 +383,202 @@ def get_definition(name: str) -> dict[str, Any]:
         raise FeatureError(f"no feature definition '{name}' (have {sorted(DEFINITIONS)})") from None
 
 
+# ------------------------------------------------------------------------------ substitutes
+#: The substitutes a definition accepts for inputs that real logs lack or offer differently
+#: (issue 16): ``key -> {choice: description}``; the first choice of each key is the paper's input.
+#: :func:`apply_substitutes` rewrites a definition accordingly and records the non-default choices
+#: in its ``"substitutes"`` entry, so the saved feature definition of a model says what it reads.
+SUBSTITUTES: dict[str, dict[str, str]] = {
+    "motors": {
+        "command": "ESC command 0..1 (esc.command), the paper's input",
+        "rpm": "rotor speed in rpm (esc.rpm) instead of the ESC command",
+        "pwm": "motor PWM (esc.pwm) instead of the ESC command",
+    },
+    "attitude": {
+        "attitude": "the onboard attitude estimate (attitude.q), the paper's input",
+        "mocap": "the log's ground-truth or external attitude (mocap.q)",
+        "truth": "the simulator's true attitude (truth.q; simulated flights only)",
+    },
+    "anemometer": {
+        "yes": "the anemometers (acceleration: raw flow; status: vertical mean and difference)",
+        "none": "no anemometer inputs (the velocity network has no substitute for them)",
+    },
+    "battery": {
+        "yes": "battery voltage and current",
+        "none": "no battery inputs",
+        "V:A": "declared constants, e.g. 11.1:2.0 (volts : amperes), as channels of op 'constant'",
+    },
+    "baro": {
+        "yes": "the barometric altitude (status network)",
+        "none": "no barometer input",
+    },
+    "imu": {
+        "yes": "the accelerometer and gyro (status: their norms; velocity: the gyro)",
+        "none": "no IMU inputs (CrazyPAD's motor logs; the velocity network keeps its gyro)",
+    },
+}
+#: Which (stream, field) a choice reads in place of the paper's.
+_MOTOR_FIELDS = {"command": "command", "rpm": "rpm", "pwm": "pwm"}
+_ATTITUDE_STREAMS = {"attitude": "attitude", "mocap": "mocap", "truth": "truth"}
+
+
+def parse_substitutes(text: str | Sequence[str] | Mapping[str, str] | None) -> dict[str, str]:
+    """``"motors=rpm,attitude=mocap"`` (or several such strings, or a mapping) -> a checked dict."""
+    if not text:
+        return {}
+    items: list[tuple[str, str]] = []
+    if isinstance(text, Mapping):
+        items = [(str(k), str(v)) for k, v in text.items()]
+    else:
+        parts = [text] if isinstance(text, str) else list(text)
+        for part in parts:
+            for item in str(part).split(","):
+                item = item.strip()
+                if not item:
+                    continue
+                key, eq, val = item.partition("=")
+                if not eq:
+                    raise FeatureError(f"features: {item!r} is not NAME=CHOICE (e.g. motors=rpm)")
+                items.append((key.strip(), val.strip()))
+    out: dict[str, str] = {}
+    for key, val in items:
+        if key not in SUBSTITUTES:
+            raise FeatureError(f"features: unknown input {key!r} (have {', '.join(SUBSTITUTES)})")
+        if key == "battery" and val not in SUBSTITUTES["battery"]:
+            _battery_constants(val)  # raises unless "V:A"
+        elif val not in SUBSTITUTES[key] or val == "V:A":
+            raise FeatureError(
+                f"features: {key}={val!r} is not one of {', '.join(c for c in SUBSTITUTES[key])}"
+            )
+        if key in out and out[key] != val:
+            raise FeatureError(f"features: {key} given twice ({out[key]} and {val})")
+        out[key] = val
+    return out
+
+
+def _battery_constants(val: str) -> tuple[float, float]:
+    try:
+        v, a = (float(x) for x in val.split(":"))
+    except ValueError:
+        raise FeatureError(
+            f"features: battery={val!r} is not yes, none or VOLTS:AMPERES (e.g. battery=11.1:2.0)"
+        ) from None
+    if not (np.isfinite(v) and np.isfinite(a) and v > 0):
+        raise FeatureError(f"features: battery={val!r}: the voltage must be positive and finite")
+    return v, a
+
+
+def apply_substitutes(defn: Mapping[str, Any], choices: Mapping[str, str] | str | None) -> dict[str, Any]:
+    """A copy of ``defn`` reading the substitutes ``choices`` (:data:`SUBSTITUTES`).
+
+    ``motors`` renames the ESC-command channels (``esc.command`` -> ``esc.rpm``,
+    ``esc.command_mean`` -> ``esc.rpm_mean``) and reads the chosen field; ``attitude`` reads the
+    chosen stream's ``q`` (the channel keeps its name ``attitude.R``); ``anemometer=none``,
+    ``battery=none`` and ``baro=none`` drop those channels; ``battery=V:A`` replaces them by
+    constant channels (op ``constant``). Choices equal to the paper's inputs, or concerning inputs
+    this definition does not read (``baro`` for the acceleration network), leave it as it is (the
+    same hash, so the same cache and models); one set of choices thus serves every network. The
+    choices that changed a channel are recorded as ``defn["substitutes"]``."""
+    choices = parse_substitutes(choices)
+    out = copy.deepcopy(dict(defn))
+    prior = dict(out.get("substitutes") or {})
+    changed = {k: v for k, v in choices.items() if v != next(iter(SUBSTITUTES[k]))}
+    if not changed:
+        return out
+    for key in changed:
+        if key in prior and prior[key] != changed[key]:
+            raise FeatureError(
+                f"feature definition {out['name']!r} already reads {key}={prior[key]}, not {changed[key]}"
+            )
+    inputs = []
+    used: set[str] = set()  # the choices that changed a channel of this definition
+    for ch in out["inputs"]:
+        ch = dict(ch)
+        stream, fld = ch.get("stream"), ch.get("field")
+        if stream == "esc" and fld == "command" and "motors" in changed:
+            new = _MOTOR_FIELDS[changed["motors"]]
+            ch["field"] = new
+            ch["name"] = ch["name"].replace("esc.command", f"esc.{new}")
+            used.add("motors")
+        elif stream == "attitude" and fld == "q" and "attitude" in changed:
+            ch["stream"] = _ATTITUDE_STREAMS[changed["attitude"]]
+            used.add("attitude")
+        elif stream == "anemometer" and changed.get("anemometer") == "none":
+            used.add("anemometer")
+            continue
+        elif stream == "baro" and changed.get("baro") == "none":
+            used.add("baro")
+            continue
+        elif stream == "imu" and changed.get("imu") == "none" and out["name"] != "velocity":
+            used.add("imu")
+            continue
+        elif stream == "battery" and "battery" in changed:
+            used.add("battery")
+            if changed["battery"] == "none":
+                continue
+            volts, amps = _battery_constants(changed["battery"])
+            ch = {
+                "name": ch["name"],
+                "op": "constant",
+                "stream": "",
+                "field": "",
+                "value": [volts if fld == "voltage" else amps],
+            }
+        inputs.append(ch)
+    if out["name"] == "velocity" and changed.get("anemometer") == "none":
+        raise FeatureError(
+            "the velocity network reads the anemometers and has no substitute for them "
+            "(leave it out: --nets acceleration,status)"
+        )
+    if not inputs:
+        raise FeatureError(f"feature definition {out['name']!r}: the substitutes {changed} leave no input")
+    if not used:
+        return out  # none of the choices concerns this network's inputs
+    out["inputs"] = inputs
+    out["substitutes"] = {**prior, **{k: v for k, v in changed.items() if k in used}}
+    return out
+
+
+def describe_substitutes(defn: Mapping[str, Any]) -> str:
+    """``"motors=rpm, attitude=mocap"`` or ``"the paper's inputs"``."""
+    subs = defn.get("substitutes") or {}
+    return ", ".join(f"{k}={v}" for k, v in subs.items()) if subs else "the paper's inputs"
+
+
+def missing_inputs(flight: Flight, defn: Mapping[str, Any]) -> list[str]:
+    """The ``stream.field`` inputs of ``defn`` that ``flight`` lacks (constants need none)."""
+    need = []
+    for ch in defn["inputs"]:
+        if ch["op"] == "constant":
+            continue
+        item = f"{ch['stream']}.{ch['field']}"
+        if not _has(flight, item) and item not in need:
+            need.append(item)
+    return need
+
+
+def check_inputs(flight: Flight, defn: Mapping[str, Any]) -> None:
+    """One :class:`~flightlog.errors.MissingStreamError` naming every input of ``defn`` that the
+    flight lacks, the substitutes the definition was built with, and what the flight offers."""
+    need = missing_inputs(flight, defn)
+    if not need:
+        return
+    offers = []
+    for key, alts in (
+        ("motors", ("esc.command", "esc.rpm", "esc.pwm")),
+        ("attitude", ("attitude.q", "mocap.q", "truth.q")),
+    ):
+        have = [a for a in alts if _has(flight, a)]
+        if have:
+            offers.append(f"{key}: {', '.join(have)}")
+    raise MissingStreamError(
+        f"{_src(flight)}: lacks {', '.join(need)}, read by the {defn['name']} network's features "
+        f"({describe_substitutes(defn)})"
+        + (f"; the flight offers {'; '.join(offers)}" if offers else "")
+        + f" (choose substitutes with aio train --features NAME=CHOICE, NAME one of {', '.join(SUBSTITUTES)})"
+    )
+
+
 def validate_definition(defn: Mapping[str, Any]) -> None:
     """Raise :class:`FeatureError` unless ``defn`` is a well-formed definition."""
     try:
@@ -321,6 +596,11 @@ def validate_definition(defn: Mapping[str, Any]) -> None:
         for key in ("name", "op", "stream", "field"):
             if key not in ch:
                 raise FeatureError(f"feature definition {defn['name']!r}: a channel lacks '{key}': {ch}")
+        if ch["op"] == "constant":
+            val = ch.get("value")
+            if not isinstance(val, list) or not val or not all(isinstance(v, (int, float)) for v in val):
+                raise FeatureError(f"channel '{ch['name']}': constant needs a list of numbers in 'value'")
+            continue
         if ch["op"] not in OPS:
             raise FeatureError(f"channel '{ch['name']}': unknown op {ch['op']!r} (have {sorted(OPS)})")
         if ch["op"] == "diff_columns" and len(ch.get("columns") or []) != 2:
@@ -350,7 +630,7 @@ def needed_streams(defn: Mapping[str, Any]) -> list[str]:
     """The streams the inputs read, in first-use order."""
     out: list[str] = []
     for ch in defn["inputs"]:
-        if ch["stream"] not in out:
+        if ch["op"] != "constant" and ch["stream"] not in out:
             out.append(ch["stream"])
     return out
 
@@ -373,10 +653,14 @@ def compute_inputs(
     """Times ``t`` (n,) and inputs (n, c) float64 of a flight (no truth needed), on the clock steps
     ``steps`` (default :func:`clock_for` the definition's streams)."""
     validate_definition(defn)
+    check_inputs(flight, defn)
     rate = float(defn["rate_hz"])
     k = clock_for(flight, needed_streams(defn), rate) if steps is None else np.asarray(steps, dtype=np.int64)
     cols = []
     for ch in defn["inputs"]:
+        if ch["op"] == "constant":  # a declared value in place of an input the flight lacks
+            cols.append(np.tile(np.asarray(ch["value"], dtype=np.float64), (len(k), 1)))
+            continue
         try:
             t, v = channel_samples(flight, ch)
         except MissingStreamError as exc:
@@ -408,6 +692,8 @@ def channel_width(ch: Mapping[str, Any]) -> int:
         return 1
     if ch["op"] == "rotation_matrix":
         return 9
+    if ch["op"] == "constant":
+        return len(ch["value"])
     return len(ch["columns"]) if ch.get("columns") is not None else 1
 
 
@@ -523,6 +809,7 @@ def dataset_features(
         except FlightLogError as exc:
             raise type(exc)(f"{ds.path(fid)}: {exc}") from None
         meta[fid] = {k: f.metadata[k] for k in _META_KEYS if k in f.metadata}
+        meta[fid]["targets"] = target_sources(f, defn["target"]["op"])
     out = DatasetFeatures(defn, flights, splits, meta, path, False)
     if cache:
         arrays: dict[str, np.ndarray] = {"definition": np.array(json.dumps(defn))}
@@ -552,6 +839,14 @@ def _load_cache(path: Path, defn: Mapping[str, Any], splits: Mapping[str, str]) 
 
 __all__ = [
     "DEFINITIONS",
+    "SUBSTITUTES",
+    "apply_substitutes",
+    "check_inputs",
+    "describe_substitutes",
+    "ground_labels",
+    "missing_inputs",
+    "parse_substitutes",
+    "target_sources",
     "DatasetFeatures",
     "FeatureError",
     "FlightFeatures",

@@ -107,6 +107,17 @@ class NetworkSpec:
 
     ``task`` is ``"regression"`` (MSE on standardised targets) or ``"classification"`` (cross-entropy
     on integer labels). ``output`` names the field of the ``network`` stream it fills.
+    ``loss_weights`` (regression): a weight per output axis of the standardised MSE (None: equal).
+
+    The velocity network weighs its vertical axis 0.1 (the paper gives no loss). With equal weights
+    the vertical axis, the hardest (the vertical anemometers sit in the rotors' downwash), dominates
+    the standardised loss: on the validation split of the shipped models' dataset (``aio
+    generate --flights 20 --duration 180 --seed 14``) the in-air MAE x/y/z was 0.076 / 0.067 /
+    0.180 m/s with equal weights (patience 8), 0.061 / 0.048 / 0.183 with (1, 1, 0.25) and
+    0.052 / 0.043 / 0.181 with (1, 1, 0.1) (patience 12, the default since); lower or higher
+    learning rates (max 3e-3, 1e-3, equal weights) gave 0.076 / 0.065 / 0.177 and 0.084 / 0.072 /
+    0.181. The observer anchors the vertical to the barometer and nothing anchors the horizontal, so the
+    horizontal axes are the ones that set the odometry's drift.
     """
 
     name: str
@@ -115,6 +126,7 @@ class NetworkSpec:
     task: str
     output: str
     kwargs: Mapping[str, Any] = field(default_factory=dict)
+    loss_weights: tuple[float, ...] | None = None
 
     def build(self, in_channels: int, **overrides: Any) -> nn.Module:
         return self.module(in_channels, **{**dict(self.kwargs), **overrides})
@@ -126,7 +138,9 @@ class NetworkSpec:
 
 #: name -> spec. The order is the training order of ``aio train``.
 NETWORKS: dict[str, NetworkSpec] = {
-    "velocity": NetworkSpec("velocity", VelocityNet, "velocity", "regression", "velocity_body"),
+    "velocity": NetworkSpec(
+        "velocity", VelocityNet, "velocity", "regression", "velocity_body", loss_weights=(1.0, 1.0, 0.1)
+    ),
     "acceleration": NetworkSpec(
         "acceleration", AccelerationNet, "acceleration", "regression", "acceleration"
     ),

@@ -21,6 +21,26 @@
 5. Output folder (:mod:`estimators.model`): ``<name>.pt`` + ``<name>.json`` per network,
    ``metrics.json`` (test split, every figure with its baseline) and ``loss_curves.png``.
 
+Real logs (issue 16)
+--------------------
+* ``features`` (``aio train --features motors=rpm,attitude=mocap,anemometer=none,battery=none``):
+  the substitutes of :data:`estimators.features.SUBSTITUTES`, applied to every trained network's
+  definition (:func:`estimators.features.apply_substitutes`) and saved with it. A dataset of real
+  flights (``aio dataset make --from DIR``) has no ``truth``: the targets come from its ``mocap``
+  stream and the on-ground labels from motors and height (see :mod:`estimators.features`); the
+  source of each is printed and written to ``metrics.json``.
+* ``init`` (``--init MODELS``): fine-tuning. Each network starts from the weights of the same
+  network in the folder ``MODELS`` and keeps its normalisers (the standardisation it was trained
+  with; refitting them on a few real minutes would move every input the weights were tuned to).
+  Without ``features`` the init model's feature definition is used; with them, the definition they
+  give must equal the init model's, and the architecture (class, input width, arguments) must
+  match; otherwise one :class:`TrainError`. The validation loss of the initial weights counts as
+  epoch 0 of the early stopping, so a fine-tuned network is never worse on the validation split
+  than the model it started from.
+* ``train_fraction`` (``--train-fraction F``): only the first fraction ``F`` of every train
+  flight's clock steps is used (validation and test flights whole), for learning curves against
+  minutes of training data (``bench/real_learning_curve.py``); the minutes used are reported.
+
 Test-split figures (issue 14, "Must show"), windowed estimates at every clock step of every test
 flight: velocity MAE per body axis over the whole flight and in the air only (truth ``on_ground``
 = 0), beside the linear least-squares baseline; acceleration RMSE per axis and its ratio to the
@@ -52,15 +72,21 @@ from flightlog.storage import make_folder, write_bytes_atomic
 from .baselines import CommandThresholdBaseline, LinearVelocityBaseline, ThrustCurveBaseline
 from .features import (
     DatasetFeatures,
+    FeatureError,
     Normaliser,
+    apply_substitutes,
+    channel_names,
     dataset_features,
+    describe_substitutes,
     get_definition,
     manifest_hash,
+    parse_substitutes,
     window_length,
 )
 from .inference import predict_inputs
-from .model import LoadedNetwork, save_network, write_json_atomic
+from .model import LoadedNetwork, load_network, save_network, write_json_atomic
 from .networks import NETWORKS, parameter_count
+from .rotor_baseline import MotorThresholdBaseline, RotorSpeedThrustBaseline, motor_channel
 
 
 class TrainError(FlightLogError):
@@ -80,13 +106,20 @@ class TrainConfig:
     base_lr: float = 1e-3
     max_lr: float = 1e-2
     cycle_epochs: float = 4.0
-    patience: int = 8
+    patience: int = 12
     threads: int | None = None
     cache: bool = True
+    #: substitutes for inputs real logs lack (estimators.features.SUBSTITUTES), e.g. {"motors": "rpm"}
+    features: dict[str, str] = field(default_factory=dict)
+    #: model folder to fine-tune from (None: from scratch)
+    init: str | None = None
+    #: fraction of each train flight used (its first steps), 0 < f <= 1
+    train_fraction: float = 1.0
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["nets"] = list(self.nets)
+        d["features"] = dict(self.features)
         return d
 
 
@@ -115,14 +148,16 @@ def _split_arrays(
     yn: Normaliser | None,
     length: int,
     stride: int,
+    fraction: float = 1.0,
 ) -> SplitArrays:
     xs, ys, ends = [], [], []
     start = 0
     for fid in ids:
         ff = feats.flights[fid]
-        xs.append(xn.apply(ff.x))
-        ys.append(yn.apply(ff.y) if yn is not None else np.asarray(ff.y[:, 0] > 0.5, dtype=np.int64))
-        n = len(ff.x)
+        n = len(ff.x) if fraction >= 1.0 else int(np.ceil(fraction * len(ff.x)))
+        xs.append(xn.apply(ff.x[:n]))
+        y = ff.y[:n]
+        ys.append(yn.apply(y) if yn is not None else np.asarray(y[:, 0] > 0.5, dtype=np.int64))
         if n >= length:
             ends.append(start + np.arange(length - 1, n, stride))
         start += n
@@ -131,8 +166,23 @@ def _split_arrays(
     return SplitArrays(np.concatenate(xs), np.concatenate(ys), np.concatenate(ends), length)
 
 
-def _loss_fn(task: str) -> nn.Module:
-    return nn.CrossEntropyLoss() if task == "classification" else nn.MSELoss()
+class WeightedMSE(nn.Module):
+    """Mean squared error with a weight per output axis, normalised so that equal weights give
+    :class:`torch.nn.MSELoss` exactly."""
+
+    def __init__(self, weights) -> None:
+        super().__init__()
+        w = torch.as_tensor(weights, dtype=torch.float32)
+        self.register_buffer("w", w * (len(w) / w.sum()))
+
+    def forward(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        return ((pred - target) ** 2 * self.w).mean()
+
+
+def _loss_fn(task: str, weights=None) -> nn.Module:
+    if task == "classification":
+        return nn.CrossEntropyLoss()
+    return nn.MSELoss() if weights is None else WeightedMSE(weights)
 
 
 def _evaluate_loss(
@@ -159,13 +209,20 @@ def fit_network(
     cfg: TrainConfig,
     log: Callable[[str], None] = print,
     progress: bool = True,
+    init: nn.Module | None = None,
 ) -> tuple[nn.Module, dict[str, Any]]:
-    """Train one registered network; returns the best module (on CPU) and its history."""
+    """Train one registered network; returns the best module (on CPU) and its history.
+
+    ``init``: a module of the same architecture whose weights are the starting point (fine-tuning);
+    its validation loss is epoch 0 of the early stopping."""
     spec = NETWORKS[name]
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    model = spec.build(in_channels).to(cfg.device)
-    loss_fn = _loss_fn(spec.task)
+    model = spec.build(in_channels)
+    if init is not None:
+        model.load_state_dict(init.state_dict(), strict=True)
+    model = model.to(cfg.device)
+    loss_fn = _loss_fn(spec.task, spec.loss_weights).to(cfg.device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.base_lr)
     n_batches = int(np.ceil(len(train.ends) / cfg.batch_size))
     step_up = max(1, int(round(cfg.cycle_epochs / 2 * n_batches)))
@@ -179,6 +236,10 @@ def fit_network(
     )
     history: dict[str, list[float]] = {"train_loss": [], "val_loss": [], "lr": []}
     best = (float("inf"), -1, copy.deepcopy(model.state_dict()))
+    init_val = None
+    if init is not None:
+        init_val = _evaluate_loss(model, val, loss_fn, cfg.device)
+        best = (init_val, -1, copy.deepcopy(model.state_dict()))
     bar = None
     if progress:
         from tqdm import tqdm
@@ -224,11 +285,14 @@ def fit_network(
         "val_windows": int(len(val.ends)),
         "batches_per_epoch": n_batches,
         "seconds": time.perf_counter() - t0,
+        "init_val_loss": init_val,
+        "loss_weights": None if spec.loss_weights is None else list(spec.loss_weights),
         "history": history,
     }
     log(
         f"{name}: {info['epochs_run']} epochs in {info['seconds']:.1f} s, best val loss {best[0]:.5f} "
         f"at epoch {best[1] + 1}{' (early stop)' if stopped else ''}"
+        + (f"; initial weights' val loss {init_val:.5f}" if init_val is not None else "")
     )
     return model, info
 
@@ -350,6 +414,15 @@ def fit_baseline(name: str, feats: DatasetFeatures, net: LoadedNetwork, stride: 
             m = LinearVelocityBaseline(window_length(net.definition))
             m.fit([net.x_norm.apply(f.x) for f in fl], [f.y for f in fl], stride=stride)
             return {"model": m, "description": "least-squares linear map of the flattened window"}
+        if name == "acceleration" and motor_channel(net.definition):
+            m = RotorSpeedThrustBaseline(net.definition)
+            m.fit(
+                [f.x for f in fl],
+                [f.y for f in fl],
+                [f.on_ground for f in fl],
+                [feats.metadata[i] for i in ids],
+            )
+            return {"model": m, "description": m.description(), "k": m.k, "k_t": m.k_t}
         if name == "acceleration":
             m = ThrustCurveBaseline(net.definition)
             m.fit(
@@ -362,6 +435,10 @@ def fit_baseline(name: str, feats: DatasetFeatures, net: LoadedNetwork, stride: 
                 "model": m,
                 "description": f"static thrust curve k_T (d(c) V)^2, k_T = {m.k_t:.4g} N/V^2, attitude, mass",
             }
+        if motor_channel(net.definition):
+            m = MotorThresholdBaseline(net.definition)
+            m.fit([f.x for f in fl], [f.on_ground for f in fl])
+            return {"model": m, "description": f"mean {m.channel} < {m.threshold:.6g}"}
         m = CommandThresholdBaseline(net.definition)
         m.fit([f.x for f in fl], [f.on_ground for f in fl])
         return {"model": m, "description": f"mean ESC command < {m.threshold:.4f}"}
@@ -382,6 +459,18 @@ def format_metrics(metrics: dict[str, Any]) -> str:
             f"{m['samples_in_air']} in the air)"
         )
         lines.append(head)
+        subs = m.get("substitutes") or {}
+        extra = []
+        if subs:
+            extra.append("substitutes " + ", ".join(f"{k}={v}" for k, v in subs.items()))
+        if m.get("targets") and "truth." not in str(m["targets"]).split(",")[0]:
+            extra.append(f"targets {m['targets']}")
+        if m.get("init"):
+            extra.append(f"fine-tuned from {m['init']['models']}")
+        if m.get("train_minutes") is not None:
+            extra.append(f"{m['train_minutes']:.2f} min of train flights")
+        if extra:
+            lines.append("  " + "; ".join(extra))
         bname = "baseline: " + str(m.get("baseline"))
         if name in ("velocity", "acceleration"):
             key = "mae" if name == "velocity" else "rmse"
@@ -448,6 +537,94 @@ def plot_losses(histories: dict[str, dict[str, list[float]]], path: Path) -> Pat
     return write_bytes_atomic(path, buf.getvalue())
 
 
+# ---------------------------------------------------------------------- definitions and init
+def channel_names_short(defn: dict[str, Any]) -> list[str]:
+    """The channel names of a definition (one per channel, not per column)."""
+    return [ch["name"] for ch in defn["inputs"]]
+
+
+def _target_sources(feats: DatasetFeatures) -> str:
+    """``"truth.acceleration (6 flights)"`` or a list of the sources the flights' targets came from."""
+    counts: dict[str, int] = {}
+    for meta in feats.metadata.values():
+        t = meta.get("targets")
+        if not t:  # a feature cache written before the sources were recorded
+            key = "not recorded in the feature cache (--no-cache to recompute)"
+        else:
+            key = f"{t.get('target', '?')}, on-ground {t.get('on_ground', '?')}"
+        counts[key] = counts.get(key, 0) + 1
+    return "; ".join(f"{k} ({n} flight{'s' if n != 1 else ''})" for k, n in sorted(counts.items()))
+
+
+def _init_origin(net: LoadedNetwork) -> dict[str, Any]:
+    ds = net.info.get("dataset") or {}
+    return {"dataset": ds.get("path"), "manifest_hash": ds.get("manifest_hash")}
+
+
+def _definition_difference(a: dict[str, Any], b: dict[str, Any]) -> str:
+    """What differs between two feature definitions, in one phrase."""
+    parts = []
+    for key in ("rate_hz", "window_s", "target"):
+        if a.get(key) != b.get(key):
+            parts.append(f"{key} {a.get(key)} vs {b.get(key)}")
+    ca, cb = channel_names(a) if _valid(a) else [], channel_names(b) if _valid(b) else []
+    if ca != cb:
+        parts.append(f"inputs [{', '.join(channel_names_short(a))}] vs [{', '.join(channel_names_short(b))}]")
+    elif a.get("inputs") != b.get("inputs"):
+        src_a = [f"{c['stream']}.{c['field']}" for c in a["inputs"]]
+        src_b = [f"{c['stream']}.{c['field']}" for c in b["inputs"]]
+        parts.append(f"sources [{', '.join(src_a)}] vs [{', '.join(src_b)}]")
+    if (a.get("substitutes") or {}) != (b.get("substitutes") or {}):
+        parts.append(f"substitutes ({describe_substitutes(a)}) vs ({describe_substitutes(b)})")
+    return "; ".join(parts) or "details differ"
+
+
+def _valid(defn: dict[str, Any]) -> bool:
+    try:
+        channel_names(defn)
+    except (KeyError, TypeError):
+        return False
+    return True
+
+
+def resolve_definitions(cfg: TrainConfig) -> tuple[dict[str, dict[str, Any]], dict[str, LoadedNetwork]]:
+    """Each network's feature definition (defaults with ``cfg.features`` substituted, or the init
+    model's) and, with ``cfg.init``, the loaded init networks; :class:`TrainError` on a mismatch."""
+    definitions: dict[str, dict[str, Any]] = {}
+    inits: dict[str, LoadedNetwork] = {}
+    for name in cfg.nets:
+        try:
+            defn = apply_substitutes(get_definition(NETWORKS[name].definition), cfg.features)
+        except FeatureError as exc:
+            raise TrainError(f"--features: {exc}") from None
+        if cfg.init is not None:
+            folder = Path(cfg.init)
+            if not folder.is_dir():
+                raise TrainError(f"{folder}: no such model folder (--init)")
+            if not (folder / f"{name}.json").exists():
+                raise TrainError(f"{folder}: no {name} network to fine-tune from (--init; --nets {name})")
+            init = load_network(folder, name)
+            if cfg.features and init.definition != defn:
+                raise TrainError(
+                    f"{folder / (name + '.json')}: the {name} network to fine-tune reads other features "
+                    f"than --features gives ({_definition_difference(init.definition, defn)}); "
+                    "fine-tuning keeps the feature definition: give its substitutes or none"
+                )
+            defn = copy.deepcopy(init.definition)
+            inits[name] = init
+        definitions[name] = defn
+    return definitions, inits
+
+
+def _check_architecture(name: str, init: LoadedNetwork, arch: dict[str, Any], folder: str | None) -> None:
+    have = init.info.get("architecture") or {}
+    if have != arch:
+        raise TrainError(
+            f"{Path(str(folder)) / (name + '.json')}: architecture {have} does not match this run's {arch} "
+            "(--init needs the same network and input width)"
+        )
+
+
 # ------------------------------------------------------------------------------------- train
 def train(
     dataset: str | Path,
@@ -463,6 +640,10 @@ def train(
         raise TrainError(f"unknown network(s) {unknown} (have {', '.join(NETWORKS)})")
     if cfg.epochs < 1 or cfg.batch_size < 1 or not cfg.stride_s > 0:
         raise ValidationError("epochs, batch size and stride must be positive")
+    if not 0.0 < cfg.train_fraction <= 1.0:
+        raise ValidationError(f"train fraction must be in (0, 1], got {cfg.train_fraction}")
+    cfg.features = parse_substitutes(cfg.features)
+    definitions, inits = resolve_definitions(cfg)
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
         raise TrainError("--device cuda: torch sees no CUDA device on this machine")
     torch.set_num_threads(cfg.threads or os.cpu_count() or 1)
@@ -484,7 +665,8 @@ def train(
     histories = {}
     for name in cfg.nets:
         spec = NETWORKS[name]
-        defn = get_definition(spec.definition)
+        defn = definitions[name]
+        init = inits.get(name)
         t0 = time.perf_counter()
         feats = dataset_features(ds, defn, cache=cfg.cache)
         log(
@@ -493,21 +675,42 @@ def train(
             + (f" ({feats.cache_path})" if feats.cache_path else "")
         )
         train_ids, val_ids = feats.ids("train"), feats.ids("val")
-        xn = Normaliser.fit([feats.flights[f].x for f in train_ids])
-        yn = Normaliser.fit([feats.flights[f].y for f in train_ids]) if spec.task == "regression" else None
+        sources = _target_sources(feats)
+        log(
+            f"{name}: inputs {', '.join(channel_names_short(defn))} ({describe_substitutes(defn)}); "
+            f"targets from {sources}"
+        )
+        if init is not None:
+            xn, yn = init.x_norm, init.y_norm
+        else:
+            xn = Normaliser.fit([feats.flights[f].x for f in train_ids])
+            regress = spec.task == "regression"
+            yn = Normaliser.fit([feats.flights[f].y for f in train_ids]) if regress else None
         length = window_length(defn)
         stride = max(1, int(round(cfg.stride_s * float(defn["rate_hz"]))))
-        tr = _split_arrays(feats, train_ids, xn, yn, length, stride)
+        tr = _split_arrays(feats, train_ids, xn, yn, length, stride, cfg.train_fraction)
         va = _split_arrays(feats, val_ids, xn, yn, length, stride)
         in_ch = tr.x.shape[1]
+        if init is not None:
+            _check_architecture(name, init, spec.architecture(in_ch), cfg.init)
         n_params = parameter_count(spec.build(in_ch))
+        train_minutes = len(tr.x) / float(defn["rate_hz"]) / 60.0
         log(
             f"{name}: {spec.module.__name__}, {in_ch} input channels x {length} steps, "
             f"{n_params} parameters; "
-            f"{len(tr.ends)} train / {len(va.ends)} val windows"
+            f"{len(tr.ends)} train / {len(va.ends)} val windows ({train_minutes:.2f} min of train flights"
+            + (f", first {cfg.train_fraction:g} of each" if cfg.train_fraction < 1.0 else "")
+            + ")"
+            + (f"; fine-tuned from {cfg.init}" if init is not None else "")
         )
-        model, info = fit_network(name, tr, va, in_ch, cfg, log=log, progress=progress)
+        model, info = fit_network(
+            name, tr, va, in_ch, cfg, log=log, progress=progress, init=None if init is None else init.module
+        )
         info["parameters"] = n_params
+        info["train_minutes"] = train_minutes
+        info["init"] = (
+            None if init is None else {"models": str(Path(cfg.init).resolve()), **_init_origin(init)}
+        )
         histories[name] = info["history"]
         training = {"config": cfg.to_dict(), **{k: v for k, v in info.items() if k != "history"}}
         training["history"] = info["history"]
@@ -517,6 +720,13 @@ def train(
         res = evaluate(name, net, feats, base)
         res["parameters"] = n_params
         res["training_seconds"] = info["seconds"]
+        res["train_minutes"] = train_minutes
+        res["substitutes"] = dict(defn.get("substitutes") or {})
+        res["targets"] = sources
+        res["init"] = info["init"]
+        for key in ("k", "k_t"):
+            if base.get(key) is not None:
+                res[f"baseline_{key}"] = base[key]
         metrics["networks"][name] = res
     plot_losses(histories, out / "loss_curves.png")
     write_json_atomic(out / "metrics.json", metrics)

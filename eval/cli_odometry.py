@@ -1,7 +1,8 @@
 """``aio run``: the estimators and the AIO observer over flights, with the baselines
-(:func:`eval.odometry.run_odometry`); ``aio eval``: their drift table against the reference
-trajectory (:func:`eval.odometry.evaluate`); ``aio report``: the paper's figures and the table as HTML and
-Markdown (:func:`eval.report.write_report`).
+(:func:`eval.odometry.run_odometry`; on a real log without simulator truth the parts its streams
+support, :func:`eval.odometry.run_supported`, with one line per part skipped); ``aio eval``: their
+drift table against the reference trajectory (:func:`eval.odometry.evaluate`); ``aio report``: the
+paper's figures and the table as HTML and Markdown (:func:`eval.report.write_report`).
 
 Registered in :data:`eval.cli.SUBCOMMANDS` by :func:`add_run_parser`, :func:`add_eval_parser` and
 :func:`add_report_parser`.
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 
@@ -22,7 +24,11 @@ def add_run_parser(subparsers: argparse._SubParsersAction) -> None:
         "stream 'network', the AIO observer (Table I's gains) the stream 'estimate' (position, velocity NED, "
         "q, accel_bias, velocity_bias, baro_bias, on_ground), and the baselines 'estimate_<name>' with the "
         "same fields (imu, velocity, no_baro, no_accel, and truth_network for simulated flights). Writes "
-        "DIR/<flight name>.h5 with the input streams too.",
+        "DIR/<flight name>.h5 with the input streams too. On a real log (no simulator truth) only the parts "
+        "its streams support run (the capability map of 'aio info --capabilities'): one line per part "
+        "skipped, the attitude filter alone as 'estimate_attitude' where the observer cannot run, the "
+        "IMU-only dead reckoning from a start at rest or still (heading from the reference's first "
+        "attitude without a magnetometer), and 'pressure_altitude' with a barometer.",
     )
     p.add_argument(
         "flights", metavar="FLIGHT", nargs="+", help="flight files (HDF5 flights or logs the readers know)"
@@ -41,7 +47,7 @@ def add_run_parser(subparsers: argparse._SubParsersAction) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from eval.odometry import OdometryConfig, run_metadata, run_odometry
+    from eval.odometry import OdometryConfig, run_metadata, run_odometry, run_supported
     from flightlog.errors import FlightLogError
     from flightlog.readers import read_flight
     from flightlog.storage import make_folder, save_flight
@@ -56,26 +62,61 @@ def cmd_run(args: argparse.Namespace) -> int:
         models = str(Path(args.models).resolve()) if args.models else "shipped default models"
     out = Path(args.out)
     inputs = [Path(f) for f in args.flights]
-    names = [f.stem for f in inputs]
+    names = result_names(inputs)
     if len(set(names)) != len(names):
         raise FlightLogError(f"{out}: two input flights share a name ({', '.join(sorted(names))})")
-    for f in inputs:
-        if (out / f"{f.stem}.h5").resolve() == f.resolve():
+    for f, name in zip(inputs, names, strict=True):
+        if (out / f"{name}.h5").resolve() == f.resolve():
             raise FlightLogError(f"{f}: the output would overwrite the input flight")
     make_folder(out)
     cfg = OdometryConfig()
     written = []
-    for f in tqdm(inputs, unit="flight", desc="run", disable=args.no_progress):
+    nothing: list[str] = []
+    bar = tqdm(inputs, unit="flight", desc="run", disable=args.no_progress)
+    for f, name in zip(bar, names, strict=True):
         flight = read_flight(f)
-        if args.truth_network:
-            flight = flight.with_stream(truth_network(flight))
-        result = run_metadata(run_odometry(flight, estimator, cfg), f, models, cfg)
-        path = out / f"{f.stem}.h5"
+        if "truth" in flight:  # a simulated flight: every part, or one error naming what is missing
+            if args.truth_network:
+                flight = flight.with_stream(truth_network(flight))
+            result = run_metadata(run_odometry(flight, estimator, cfg), f, models, cfg)
+        else:  # a real log: the parts its streams support, one line per part skipped
+            result, skipped = run_supported(flight, estimator, cfg)
+            if args.truth_network:
+                skipped.insert(0, ("truth-derived network outputs", "no simulator truth (a real log)"))
+            for part, why in skipped:
+                bar.write(f"aio run: skipped {part} on {name}: {why}")
+            notes = result.metadata.get("run_notes", [])
+            for note in notes:
+                bar.write(f"aio run: {name}: {note}")
+            new = [n for n in result.streams if n not in flight.streams]
+            if not new:
+                bar.write(f"aio run: {name}: no part of the pipeline runs on it, nothing written")
+                nothing.append(str(f))
+                continue
+            result = run_metadata(result, f, models, cfg)
+            meta = dict(result.metadata)
+            meta["odometry"] = {
+                **meta["odometry"],
+                "skipped": [f"{p}: {w}" for p, w in skipped],
+                "notes": list(notes),
+            }
+            meta.pop("run_notes", None)
+            result = type(result)(result.streams, meta)
+        path = out / f"{name}.h5"
         save_flight(result, path)
         written.append(path)
     for path in written:
         print(f"wrote {path}")
+    if not written:
+        raise FlightLogError(f"{', '.join(nothing)}: no part of the pipeline runs on these flights")
     return 0
+
+
+def result_names(inputs: list[Path]) -> list[str]:
+    """The result name of each input: its stem; inputs whose stems clash take their folder's name
+    (DIDO's sequences are each a ``data.hdf5`` in a folder named after the sequence)."""
+    stems = [f.stem for f in inputs]
+    return [f.resolve().parent.name if stems.count(f.stem) > 1 else f.stem for f in inputs]
 
 
 def add_eval_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -99,11 +140,17 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from flightlog.storage import load_flight
 
     per_flight = {}
+    failed: list[str] = []
     for r in args.results:
         try:
             per_flight[str(r)] = evaluate(load_flight(r))
         except MissingStreamError as exc:
-            raise MissingStreamError(f"{r}: {exc}") from None
+            if len(args.results) == 1:
+                raise MissingStreamError(f"{r}: {exc}") from None
+            failed.append(f"{r}: {exc}")
+            print(f"aio eval: skipped {r}: {exc}", file=sys.stderr)
+    if not per_flight:
+        raise MissingStreamError("; ".join(failed))
     summary = summarise(per_flight)
     if args.json:
         print(json.dumps({"flights": per_flight, "summary": summary}, indent=2))

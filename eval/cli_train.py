@@ -1,5 +1,14 @@
 """``aio train``: train the estimators' networks on a dataset (the library is :mod:`estimators.train`).
 
+Real logs: ``--features NAME=CHOICE,...`` picks the substitutes of
+:data:`estimators.features.SUBSTITUTES` (saved in each model's feature definition), ``--init MODELS``
+fine-tunes from a model folder (same definition and architecture, else one error, exit 2) and
+``--train-fraction F`` trains on the first fraction of each train flight. For DIDO::
+
+    aio dataset make --from ../shared/data/real/dido --out dido-ds --splits 0.6,0.15,0.25
+    aio train dido-ds --out dido-models --nets acceleration \
+        --features motors=rpm,attitude=mocap,anemometer=none,battery=none
+
 ``aio predict``: add the networks' ``network`` stream to a flight file (:class:`estimators.Estimator`).
 Registered in :data:`eval.cli.SUBCOMMANDS` by :func:`add_train_parser` and :func:`add_predict_parser`.
 """
@@ -38,7 +47,7 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> None:
         help="seconds between training windows (default 0.1)",
     )
     p.add_argument(
-        "--patience", metavar="N", type=int, default=8, help="early-stopping patience, epochs (default 8)"
+        "--patience", metavar="N", type=int, default=12, help="early-stopping patience, epochs (default 12)"
     )
     p.add_argument(
         "--threads", metavar="N", type=int, default=None, help="torch threads (default: every core)"
@@ -46,11 +55,36 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--no-cache", action="store_true", help="recompute the features instead of using the cache"
     )
+    p.add_argument(
+        "--features",
+        metavar="NAME=CHOICE,...",
+        action="append",
+        default=None,
+        help="substitutes for inputs a real log lacks, saved in the model's feature definition: "
+        "motors=command|rpm|pwm, attitude=attitude|mocap|truth, anemometer=yes|none, "
+        "battery=yes|none|VOLTS:AMPERES (declared constants), baro=yes|none, imu=yes|none; e.g. DIDO: "
+        "motors=rpm,attitude=mocap,anemometer=none,battery=none (may be repeated)",
+    )
+    p.add_argument(
+        "--init",
+        metavar="MODELS",
+        default=None,
+        help="fine-tune: start every network from the same network in this model folder (its feature "
+        "definition, architecture and normalisers are kept; --features must agree with it)",
+    )
+    p.add_argument(
+        "--train-fraction",
+        metavar="F",
+        type=float,
+        default=1.0,
+        help="use only the first fraction F of every train flight (learning curves; default 1)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    from estimators.features import parse_substitutes
     from estimators.train import TrainConfig, train
 
     nets = tuple(n.strip() for n in args.nets.split(",") if n.strip())
@@ -63,6 +97,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         patience=args.patience,
         cache=not args.no_cache,
         threads=args.threads,
+        features=parse_substitutes(args.features),
+        init=args.init,
+        train_fraction=args.train_fraction,
     )
     train(args.dataset, args.out, cfg, log=print, progress=not args.no_progress)
     return 0

@@ -77,7 +77,10 @@ BASELINE_TITLES = {
     "no_accel": "AIO without acceleration net (alpha=1)",
     "velocity": "velocity network alone, integrated",
     "imu": "IMU-only dead reckoning",
+    "attitude": "attitude filter alone (real log)",
 }
+#: the other rows ``aio eval`` can print
+OTHER_TITLES = {"pressure_altitude": "pressure altitude (real log)"}
 #: standard gravity (m/s^2), the hydrostatic ``dp = rho g dh`` of the pressure-altitude reading
 G0 = 9.80665
 #: window of the relative position error (s)
@@ -168,6 +171,280 @@ def run_odometry(flight: Flight, estimator=None, config: OdometryConfig | None =
             s = run_observer(flight.with_stream(tn), obs, "network_truth", p0, name)
         out = out.with_stream(s)
     return out
+
+
+#: the attitude filter's stream on a real log where the full observer does not run (field ``q``)
+ATTITUDE_STREAM = "estimate_attitude"
+#: the barometer's pressure altitude on a real log (fields ``height`` m up, ``down`` m NED)
+PRESSURE_ALTITUDE_STREAM = "pressure_altitude"
+#: a log "starts at rest" when, over its first ``ObserverConfig.init_s`` seconds, the mean specific
+#: force is within this of ``g`` (m/s^2) ...
+REST_ACCEL_TOL = 0.5
+#: ... the mean gyro below this (rad/s) ...
+REST_GYRO_TOL = 0.1
+#: ... and the reference's speed, where it has one, below this (m/s)
+REST_SPEED_TOL = 0.1
+
+
+def _needs_reason(flight: Flight, needs: Iterable[str]) -> str:
+    """``no anemometer stream; no field gyro in imu`` for the ``stream.field`` names absent."""
+    from flightlog.capabilities import has
+
+    out: list[str] = []
+    for need in needs:
+        if has(flight, need):
+            continue
+        stream, _, fld = need.partition(".")
+        text = f"no {stream} stream" if stream not in flight else f"no field {fld} in {stream}"
+        if text not in out:
+            out.append(text)
+    return "; ".join(out)
+
+
+def _attitude_reference(flight: Flight) -> tuple[str, Stream] | None:
+    """The attitude to evaluate against, in the capability map's order (truth, mocap, the flight
+    controller's ``attitude``): ``(stream.field, stream)``."""
+    for name in ("truth", "mocap", "attitude"):
+        if name in flight and "q" in flight[name]:
+            return f"{name}.q", flight[name]
+    return None
+
+
+def starts_at_rest(flight: Flight, config: ObserverConfig | None = None) -> bool:
+    """Whether the log starts still (on the floor, or hovering in place: DIDO's circle sequences
+    start hovering at under 0.04 m/s), so that the observer may start at zero velocity: over the
+    first ``init_s`` seconds the mean specific force is within :data:`REST_ACCEL_TOL` of ``g``, the
+    mean gyro below :data:`REST_GYRO_TOL` and the reference's speed, where it has one, below
+    :data:`REST_SPEED_TOL` throughout."""
+    config = config or ObserverConfig()
+    imu = flight["imu"]
+    sel = imu.t <= imu.t[0] + config.init_s
+    a_mean = np.asarray(imu["accel"], np.float64)[sel].mean(axis=0)
+    w_mean = np.asarray(imu["gyro"], np.float64)[sel].mean(axis=0)
+    if abs(float(np.linalg.norm(a_mean)) - config.gravity) >= REST_ACCEL_TOL:
+        return False
+    if float(np.linalg.norm(w_mean)) >= REST_GYRO_TOL:
+        return False
+    ref = reference(flight)
+    if ref is None:
+        return True
+    v = ref["velocity"] if "velocity" in ref else np.gradient(ref["position"], ref.t, axis=0)
+    early = ref.t <= ref.t[0] + config.init_s
+    return bool(np.all(np.linalg.norm(np.asarray(v, np.float64)[early], axis=1) < REST_SPEED_TOL))
+
+
+def _start_state(flight: Flight, config: ObserverConfig, origin: np.ndarray, rest: bool):
+    """The observer's initial state on a log without a magnetometer, and how it was obtained:
+    roll, pitch, gyro and accelerometer bias from the first ``init_s`` s when the log starts at
+    rest (as :func:`observer.initial_state` does); the heading from the reference attitude's first
+    sample (the odometry starts at a known pose, as it starts at the known origin), else 0 (north:
+    no reference and no magnetometer). A log starting in flight takes its whole attitude from the
+    reference, with zero biases; without a reference attitude it has no initial state (None)."""
+    from scipy.spatial.transform import Rotation
+
+    from observer import InitialState, initial_attitude
+
+    imu = flight["imu"]
+    t = np.asarray(imu.t, np.float64)
+    sel = t <= t[0] + config.init_s
+    a_mean = np.asarray(imu["accel"], np.float64)[sel].mean(axis=0)
+    att = _attitude_reference(flight)
+    q_ref0 = None if att is None else np.asarray(att[1].resample(t[:1])["q"][0], np.float64)
+    if rest:
+        tilt = initial_attitude(a_mean, np.array([1.0, 0.0, 0.0]))
+        _, pitch, roll = Rotation.from_quat(tilt, scalar_first=True).as_euler("ZYX")
+        yaw = 0.0 if q_ref0 is None else Rotation.from_quat(q_ref0, scalar_first=True).as_euler("ZYX")[0]
+        q0 = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_quat(scalar_first=True)
+        bg0 = np.asarray(imu["gyro"], np.float64)[sel].mean(axis=0)
+        ba0 = a_mean * (1.0 - config.gravity / np.linalg.norm(a_mean))
+        how = f"roll, pitch and biases from the first {config.init_s:g} s at rest, heading from " + (
+            att[0] if att else "nowhere (no magnetometer, no reference attitude: 0, north)"
+        )
+    elif q_ref0 is not None:
+        q0, bg0, ba0 = q_ref0, np.zeros(3), np.zeros(3)
+        how = f"attitude from {att[0]} at the first sample (the log starts in flight), biases 0"
+    else:
+        return None, "the log starts in flight and has no reference attitude to start from"
+    q0 = np.asarray(q0, np.float64) * (1.0 if q0[0] >= 0 else -1.0)
+    return InitialState(q0, bg0, ba0, np.zeros(3), None, None, np.asarray(origin, np.float64)), how
+
+
+def _imu_only(flight: Flight, config: ObserverConfig, origin: np.ndarray, name: str, rest: bool):
+    """The observer in dead-reckoning mode (IMU only, the attitude filter unchanged) on a real log:
+    ``(stream or None, how it started)``. With a magnetometer and a rest start, the observer's own
+    initial state; else :func:`_start_state`'s, and without a magnetometer the heading is left to
+    the gyro (``alpha10 = 0``, a zero field)."""
+    from observer.aio import run_observer_rows, state_fields
+
+    cfg = dataclasses.replace(config, dead_reckoning=True, use_baro=False)
+    has_mag = "mag" in flight and "field" in flight["mag"]
+    if has_mag and rest:
+        return run_observer(flight, cfg, None, origin, name), "initial state from the first samples at rest"
+    init, how = _start_state(flight, cfg, origin, rest)
+    if init is None:
+        return None, how
+    imu = flight["imu"]
+    if has_mag:
+        fl = flight
+    else:
+        mag = Stream("mag", imu.t, {"field": np.zeros((len(imu.t), 3))}, {"field": "gauss"})
+        fl = Flight([imu, mag], dict(flight.metadata))
+        cfg = dataclasses.replace(cfg, attitude=dataclasses.replace(cfg.attitude, alpha10=0.0))
+        how += "; no magnetometer: the heading follows the gyro alone"
+    t, rows, _ = run_observer_rows(fl, cfg, None, origin, init)
+    return Stream(name, t, state_fields(rows), ESTIMATE_SPECS), how
+
+
+def _pressure_altitude(flight: Flight, origin: np.ndarray) -> Stream:
+    """Height above the mean pressure of the first ``init_s`` s (the observer's reference;
+    :func:`flightlog.pressure_altitude.altitude_from_pressure`, with the baro's temperature where it
+    has one) and the down-position it gives from the origin."""
+    from flightlog.pressure_altitude import altitude_from_pressure
+
+    baro = flight["baro"]
+    p = np.asarray(baro["pressure"], np.float64)
+    sel = baro.t <= baro.t[0] + ObserverConfig().init_s
+    t1 = 288.15  # K, the standard atmosphere's, without a temperature reading
+    if "temperature" in baro:
+        t1 = float(np.mean(np.asarray(baro["temperature"], np.float64)[sel])) + 273.15
+    h = altitude_from_pressure(p, p1=float(np.mean(p[sel])), t1=t1)
+    return Stream(
+        PRESSURE_ALTITUDE_STREAM,
+        baro.t.copy(),
+        {"height": h, "down": float(origin[2]) - h},
+        {"height": "m", "down": {"unit": "m", "frame": "ned"}},
+    )
+
+
+def run_supported(
+    flight: Flight, estimator=None, config: OdometryConfig | None = None
+) -> tuple[Flight, list[tuple[str, str]]]:
+    """``aio run`` on a real log (no simulator ``truth``): the parts of :func:`run_odometry` the
+    log's streams support, and ``(part, reason)`` for each part skipped.
+
+    * each network of ``estimator`` whose inputs the log has (the ``network`` stream holds their
+      outputs); the others are skipped, naming what they lack;
+    * the full AIO (``estimate``) and the baselines as in :func:`run_odometry`, each where its
+      inputs are there (the observer needs the three networks' outputs, the IMU and the
+      magnetometer, the full AIO and ``no_accel`` the barometer too; ``truth_network`` simulator
+      truth, which a real log never has);
+    * without a magnetometer (no public real log has one), the IMU-only dead reckoning
+      (``estimate_imu``) with the heading left to the gyro, from :func:`_start_state`'s initial
+      state; a log recorded in flight only (DIDO) has no rest period to start the dead reckoning
+      from (its initial velocity is unknown to the observer), so only the attitude filter runs;
+    * where the full AIO does not run, the attitude filter alone: :data:`ATTITUDE_STREAM` (field
+      ``q``; the dead reckoning's own attitude, which is the filter's);
+    * with a barometer, :data:`PRESSURE_ALTITUDE_STREAM`.
+
+    How the dead reckoning and the attitude filter started (and that the heading follows the gyro
+    alone without a magnetometer: the capability map's "dead reckoning" row, which reads the
+    magnetometer, says "no" for such a log) is the result's ``metadata["run_notes"]``.
+    """
+    from flightlog.capabilities import has
+
+    config = config or OdometryConfig()
+    obs = config.observer
+    skipped: list[tuple[str, str]] = []
+    out = flight
+    if estimator is not None:
+        from estimators import Estimator
+
+        ok = {}
+        for name, net in estimator.networks.items():
+            needs = [f"{c['stream']}.{c['field']}" for c in net.definition["inputs"]]
+            why = _needs_reason(flight, needs)
+            if why:
+                skipped.append((f"{name} network", why))
+            else:
+                ok[name] = net
+        if ok:
+            out = Estimator(ok).predict(out)
+    net_fields = ("velocity_body", "acceleration", "on_ground_probability")
+    net_missing = [f for f in net_fields if not has(out, f"network.{f}")]
+    if "network" in out:
+        net_why = f"the network stream lacks {', '.join(net_missing)}"
+    else:
+        net_why = "no network outputs (" + ("no models" if estimator is None else "networks skipped") + ")"
+    imu_why = _needs_reason(out, ("imu.accel", "imu.gyro"))
+    mag_why = _needs_reason(out, ("mag.field",))
+    baro_why = _needs_reason(out, ("baro.pressure",))
+    p0 = known_origin(out)
+
+    def why_of(*parts: str) -> str:
+        return "; ".join(p for p in parts if p)
+
+    observer_why = why_of(net_why if net_missing else "", imu_why, mag_why)
+    result = out
+    est = None
+    full_why = why_of(observer_why, baro_why)
+    if full_why:
+        skipped.append(("AIO observer (estimate)", full_why))
+    else:
+        est = run_observer(out, obs, "network", position=p0, name="estimate")
+        result = result.with_stream(est)
+    rest = not imu_why and starts_at_rest(out, obs)
+    filt: dict[str, tuple] = {}
+
+    def imu_only() -> tuple:
+        """The dead reckoning (its attitude is the attitude filter's), computed once."""
+        if "run" not in filt:
+            filt["run"] = (None, imu_why) if imu_why else _imu_only(out, obs, p0, "estimate_imu", rest)
+        return filt["run"]
+
+    for b in config.baselines:
+        name = f"estimate_{b}"
+        label = f"baseline {name} ({BASELINE_TITLES[b]})"
+        if b == "truth_network":
+            skipped.append((label, "no simulator truth (a real log)"))
+            continue
+        if b in ("no_baro", "no_accel"):
+            why = why_of(observer_why, baro_why if b == "no_accel" else "")
+            if why:
+                skipped.append((label, why))
+                continue
+            cfg = (
+                dataclasses.replace(obs, use_baro=False)
+                if b == "no_baro"
+                else dataclasses.replace(obs, gains=dataclasses.replace(obs.gains, alpha=1.0))
+            )
+            s = run_observer(out, cfg, "network", p0, name)
+        elif b == "velocity":
+            if not has(out, "network.velocity_body"):
+                skipped.append((label, "no velocity network output"))
+                continue
+            att, why = (est, "") if est is not None else imu_only()
+            if att is None:
+                skipped.append((label, f"no attitude: {why}"))
+                continue
+            s = integrate_velocity(out, att, p0, name)
+        else:  # imu
+            s, why = imu_only()
+            if s is None or not rest:
+                why = why if s is None else "the log starts moving; the observer starts at zero velocity"
+                skipped.append((label, why))
+                continue
+        result = result.with_stream(s)
+    if est is None:
+        s, why = imu_only()
+        if s is None:
+            skipped.append(("attitude filter", why))
+        else:
+            result = result.with_stream(_attitude_only(s))
+    if baro_why:
+        skipped.append(("pressure altitude", baro_why))
+    else:
+        result = result.with_stream(_pressure_altitude(out, p0))
+    if "run" in filt and filt["run"][0] is not None:
+        used = [n for n in ("estimate_imu", ATTITUDE_STREAM) if n in result]
+        if used:
+            meta = dict(result.metadata)
+            meta["run_notes"] = [f"{' and '.join(used)}: {filt['run'][1]}"]
+            result = Flight(result.streams, meta)
+    return result, skipped
+
+
+def _attitude_only(s: Stream) -> Stream:
+    return Stream(ATTITUDE_STREAM, s.t.copy(), {"q": s["q"]}, {"q": ESTIMATE_SPECS["q"]})
 
 
 def run_metadata(result: Flight, source: str | Path, models: str, config: OdometryConfig) -> Flight:
@@ -299,25 +576,33 @@ def _rmse(x: np.ndarray, axis=None) -> np.ndarray:
     return np.sqrt(np.mean(np.square(x), axis=axis))
 
 
-def metrics(est: Stream, ref: Stream, truth: Stream | None = None) -> dict:
-    """Drift, ATE, RPE, velocity and attitude errors of one estimate stream against ``ref``."""
+def metrics(
+    est: Stream, ref: Stream, truth: Stream | None = None, attitude_ref: tuple[str, Stream] | None = None
+) -> dict:
+    """Drift, ATE, RPE, velocity and attitude errors of one estimate stream against ``ref``; an
+    estimate without ``position`` (the attitude filter alone) gets its attitude errors only.
+    ``attitude_ref``: ``(stream.field, stream)`` of the attitude to compare with where ``ref`` has
+    none (e.g. PX4's ``attitude.q``: the flight controller's estimate, which the result says)."""
     lo, hi = max(est.t[0], ref.t[0]), min(est.t[-1], ref.t[-1])
     sel = (est.t >= lo) & (est.t <= hi)
     t = est.t[sel]
     r = ref.resample(t)
-    p, pr = est["position"][sel], r["position"]
-    err = np.linalg.norm(p - pr, axis=1)
-    flown = float(np.sum(np.linalg.norm(np.diff(pr, axis=0), axis=1)))
-    out = {
-        "duration_s": float(t[-1] - t[0]),
-        "distance_flown_m": flown,
-        "final_drift_m": float(err[-1]),
-        "max_drift_m": float(err.max()),
-        "final_drift_pct": float(100.0 * err[-1] / flown) if flown > 0 else float("nan"),
-        "final_drift_ned_m": (p[-1] - pr[-1]).tolist(),
-    }
-    out.update(trajectory_errors(t, p, est["q"][sel], ref))
-    if "velocity" in r:
+    out: dict = {"duration_s": float(t[-1] - t[0])}
+    if "position" in est:
+        p, pr = est["position"][sel], r["position"]
+        err = np.linalg.norm(p - pr, axis=1)
+        flown = float(np.sum(np.linalg.norm(np.diff(pr, axis=0), axis=1)))
+        out.update(
+            {
+                "distance_flown_m": flown,
+                "final_drift_m": float(err[-1]),
+                "max_drift_m": float(err.max()),
+                "final_drift_pct": float(100.0 * err[-1] / flown) if flown > 0 else float("nan"),
+                "final_drift_ned_m": (p[-1] - pr[-1]).tolist(),
+            }
+        )
+        out.update(trajectory_errors(t, p, est["q"][sel], ref))
+    if "velocity" in r and "velocity" in est:
         v, vr = est["velocity"][sel], r["velocity"]
         out["velocity_rmse_ned"] = _rmse(v - vr, axis=0).tolist()
         if "q" in r:
@@ -326,9 +611,16 @@ def metrics(est: Stream, ref: Stream, truth: Stream | None = None) -> dict:
             ).tolist()
     if "q" in r:
         out["attitude_rmse_deg"] = _rmse(attitude_errors_deg(est["q"][sel], r["q"]), axis=0).tolist()
-    out["accel_bias_final"] = est["accel_bias"][sel][-1].tolist()
-    out["velocity_bias_final"] = est["velocity_bias"][sel][-1].tolist()
-    out["baro_bias_final_m"] = float(est["baro_bias"][sel][-1])
+    elif attitude_ref is not None:
+        src, att = attitude_ref
+        qa = att.resample(np.clip(t, att.t[0], att.t[-1]))["q"]
+        out["attitude_rmse_deg"] = _rmse(attitude_errors_deg(est["q"][sel], qa), axis=0).tolist()
+        out["attitude_reference"] = src
+    for key in ("accel_bias", "velocity_bias"):
+        if key in est:
+            out[f"{key}_final"] = est[key][sel][-1].tolist()
+    if "baro_bias" in est:
+        out["baro_bias_final_m"] = float(est["baro_bias"][sel][-1])
     if truth is not None and "imu_accel_bias" in truth:
         out["accel_bias_truth_final"] = truth.resample(t[-1:])["imu_accel_bias"][0].tolist()
     if truth is not None and "baro_bias" in truth and "air_density" in truth:
@@ -353,12 +645,28 @@ def evaluate(flight: Flight, names: Iterable[str] | None = None) -> dict[str, di
             f"{flight.metadata.get('source', 'flight')}: no reference trajectory (stream 'truth' or 'mocap')"
         )
     names = estimate_names(flight) if names is None else list(names)
-    if not names:
+    if not names and PRESSURE_ALTITUDE_STREAM not in flight:
         raise MissingStreamError(
             f"{flight.metadata.get('source', 'flight')}: no stream 'estimate' (run 'aio run' first)"
         )
     truth = flight["truth"] if "truth" in flight else None
-    return {n: metrics(flight[n], ref, truth) for n in names}
+    att = _attitude_reference(flight)
+    out = {n: metrics(flight[n], ref, truth, att) for n in names}
+    if PRESSURE_ALTITUDE_STREAM in flight:
+        out[PRESSURE_ALTITUDE_STREAM] = pressure_altitude_metrics(flight[PRESSURE_ALTITUDE_STREAM], ref)
+    return out
+
+
+def pressure_altitude_metrics(alt: Stream, ref: Stream) -> dict:
+    """RMSE and final error (m) of the pressure altitude's down-position against the reference's."""
+    lo, hi = max(alt.t[0], ref.t[0]), min(alt.t[-1], ref.t[-1])
+    sel = (alt.t >= lo) & (alt.t <= hi)
+    e = np.asarray(alt["down"], np.float64)[sel] - ref.resample(alt.t[sel])["position"][:, 2]
+    return {
+        "duration_s": float(hi - lo),
+        "height_rmse_m": float(_rmse(e)),
+        "height_final_error_m": float(abs(e[-1])),
+    }
 
 
 def summarise(per_flight: dict[str, dict[str, dict]]) -> dict[str, dict]:
@@ -370,11 +678,26 @@ def summarise(per_flight: dict[str, dict[str, dict]]) -> dict[str, dict]:
     for n in names:
         rows = [m[n] for m in per_flight.values() if n in m]
         s = {"flights": len(rows)}
-        for key in ("final_drift_m", "max_drift_m", "final_drift_pct", "ate_m", "ate_posyaw_m", "rpe_m"):
+        for key in (
+            "final_drift_m",
+            "max_drift_m",
+            "final_drift_pct",
+            "ate_m",
+            "ate_posyaw_m",
+            "rpe_m",
+            "height_rmse_m",
+        ):
             vals = np.array([r[key] for r in rows if key in r], dtype=np.float64)
             if vals.size:
                 s[f"median_{key}"] = float(np.median(vals))
                 s[f"worst_{key}"] = float(np.max(vals))
+        att = np.array([r["attitude_rmse_deg"] for r in rows if "attitude_rmse_deg" in r], np.float64)
+        if att.size:
+            s["median_attitude_rmse_deg"] = np.median(att, axis=0).tolist()
+            s["worst_attitude_rmse_deg"] = np.max(att, axis=0).tolist()
+        refs = sorted({r["attitude_reference"] for r in rows if "attitude_reference" in r})
+        if refs:
+            s["attitude_reference"] = ", ".join(refs)
         out[n] = s
     return out
 
@@ -398,7 +721,11 @@ def format_table(summary: dict[str, dict]) -> str:
         "ATE m",
         "ATE posyaw m",
         "RPE 10 s m",
+        "attitude RMSE r/p/y deg (median)",
     )
+    with_height = any("median_height_rmse_m" in s for s in summary.values())
+    if with_height:
+        head += ("height RMSE m",)
     rows = [head]
 
     def mw(s, key, fmt="{:.2f}"):
@@ -407,7 +734,7 @@ def format_table(summary: dict[str, dict]) -> str:
         return f"{fmt.format(s[f'median_{key}'])} / {fmt.format(s[f'worst_{key}'])}"
 
     for n, s in summary.items():
-        title = BASELINE_TITLES.get(n.removeprefix("estimate_"), n)
+        title = BASELINE_TITLES.get(n.removeprefix("estimate_"), OTHER_TITLES.get(n, n))
         rows.append(
             (
                 title,
@@ -418,7 +745,11 @@ def format_table(summary: dict[str, dict]) -> str:
                 mw(s, "ate_m"),
                 mw(s, "ate_posyaw_m"),
                 mw(s, "rpe_m"),
+                "/".join(f"{x:.2f}" for x in s["median_attitude_rmse_deg"])
+                if "median_attitude_rmse_deg" in s
+                else "-",
             )
+            + ((mw(s, "height_rmse_m"),) if with_height else ())
         )
     widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
     lines = [
@@ -429,4 +760,7 @@ def format_table(summary: dict[str, dict]) -> str:
     ]
     lines.insert(1, "-" * len(lines[0]))
     lines.append(TABLE_NOTE)
+    refs = sorted({s["attitude_reference"] for s in summary.values() if "attitude_reference" in s})
+    if refs:
+        lines.append(f"Attitude against {', '.join(refs)} where the reference trajectory has no attitude.")
     return "\n".join(lines)

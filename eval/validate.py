@@ -714,6 +714,10 @@ def run_attitude_filter(
             alpha10=0.0, use_network_acceleration=kinematic is not None, declination_deg=0.0, **gains
         ),
         use_baro=False,
+        # only the attitude is read here, and the attitude filter does not depend on the position
+        # observer's reading; the printed one runs at any IMU rate (NeuroMHE's is 50 Hz)
+        accel_bias_in_air="alpha",
+        baro_bias_order=2,
     )
     _, rows, _ = run_observer_rows(fl, config, network="network", init=init_state)
     q = rows[:, S_Q : S_Q + 4]

@@ -68,6 +68,21 @@ the truth's.
 
 The timeline is ``"time"``, a duration in seconds of the flight clock (``align_starts`` shifts each
 flight to start at 0, to compare logs whose clocks differ).
+
+Simulated and real flights side by side (``aio view REAL SIM --align takeoff``): a real log has no
+``truth``; its reference is the ``mocap`` stream (motion capture, or the onboard estimate a log
+carries, as its metadata ``mocap_provenance`` says), which draws the 3D trajectory and pose in
+place of the truth, and whose fields share the ``state`` tab's views with the truth fields of the
+same name, unit and frame (``position``, ``velocity``, ``q`` ... of both flights in one view; the
+entities stay under ``sensors/mocap``). Streams a log lacks are simply absent from its subtree; a
+stream both flights have (``imu``, ``esc``, ``battery``) shares its views across them. Without an
+on-ground flag (``truth.on_ground``, a land detector) the status timeline shows the labels from
+motors and height (:func:`flightlog.status_labels.status_labels`). ``ViewOptions.align``:
+``"none"`` (the logs' own clocks), ``"start"`` (each flight from 0, = ``align_starts``) or
+``"takeoff"`` (each flight's first take-off at 0, by its on-ground track; its start where it has
+none); with ``"start"`` or ``"takeoff"`` the 3D world of each flight is also shifted horizontally so
+that its reference position is at the origin at that instant (the time series keep the recorded
+values).
 """
 
 from __future__ import annotations
@@ -93,6 +108,7 @@ from flightlog.resample import resample_field
 from .plots import (
     anemometer_geometry,
     baro_altitude,
+    base_stream_name,
     estimate_streams,
     flight_label,
     ground_transitions,
@@ -125,6 +141,10 @@ _TAB10 = (
 )
 
 
+#: time (and 3D) alignments of the flights of a recording (module docstring)
+ALIGN_MODES = ("none", "start", "takeoff")
+
+
 @dataclass(frozen=True)
 class ViewOptions:
     """What the recording holds and at which rates (Hz, seconds, metres)."""
@@ -138,6 +158,7 @@ class ViewOptions:
     body_half_size_m: tuple[float, float, float] = (0.12, 0.12, 0.025)
     axes_length_m: float = 0.2
     align_starts: bool = False
+    align: str = "none"  # "none", "start" or "takeoff" (module docstring); align_starts = "start"
 
     def __post_init__(self) -> None:
         for key in ("truth_rate_hz", "sensor_rate_hz", "pose_rate_hz", "arrow_rate_hz"):
@@ -148,6 +169,15 @@ class ViewOptions:
             raise ValidationError(f"ViewOptions.arrow_scale_s must be positive, got {self.arrow_scale_s!r}")
         if self.trajectory_max_points < 2:
             raise ValidationError("ViewOptions.trajectory_max_points must be >= 2")
+        if self.align not in ALIGN_MODES:
+            raise ValidationError(
+                f"ViewOptions.align must be one of {', '.join(ALIGN_MODES)}, got {self.align!r}"
+            )
+
+    @property
+    def alignment(self) -> str:
+        """The alignment in force (``align_starts`` is ``"start"``)."""
+        return "start" if self.align_starts and self.align == "none" else self.align
 
 
 # ---------------------------------------------------------------------------------------- frames
@@ -240,6 +270,7 @@ class _FlightPlan:
     flight: Flight
     series: list[_Series]
     t_offset: float
+    world_offset_ned: np.ndarray  # subtracted from the 3D positions (horizontal alignment)
     has_world: bool
     has_status: bool
     has_altitude: bool
@@ -276,6 +307,8 @@ def _plan_flight(
     for sname in ordered:
         s = flight[sname]
         base, tab = _stream_base(fname, sname)
+        if base_stream_name(sname) == "mocap":
+            tab = "state"  # a real log's reference: in the views of the truth (module docstring)
         variant = index
         if sname.startswith("estimate"):
             n_est += 1
@@ -297,8 +330,8 @@ def _plan_flight(
                 color = _shade(palette[j % len(palette)], variant)
                 label = f"{prefix}{sname}.{fld}" + (f".{comp.replace('/', '.')}" if comp else "")
                 series.append(_Series(entity, sname, fld, None if comp == "" else j, label, color))
-    t_offset = flight.t_start if opts.align_starts else 0.0
     pos_s, att_s = _pose_sources(flight)
+    t_offset, world_offset = _alignment(flight, opts.alignment, pos_s)
     altitude = bool(_altitude_sources(flight)) or any(
         "pressure" in b for b in streams_of_kind(flight, "baro")
     )
@@ -308,10 +341,46 @@ def _plan_flight(
         flight,
         series,
         t_offset,
+        world_offset,
         has_world=pos_s is not None or att_s is not None or bool(_altitude_sources(flight)),
-        has_status=on_ground_track(flight) is not None,
+        has_status=status_track(flight) is not None,
         has_altitude=altitude,
     )
+
+
+def status_track(flight: Flight) -> tuple[np.ndarray, np.ndarray, str] | None:
+    """``(t, on_ground, source)``: :func:`eval.plots.on_ground_track` (``truth.on_ground``, a land
+    detector), else the labels from motors and height of a real log
+    (:func:`flightlog.status_labels.status_labels`), else None."""
+    track = on_ground_track(flight)
+    if track is not None or "truth" in flight:
+        return track
+    from flightlog.status_labels import status_labels
+
+    try:
+        lab = status_labels(flight)
+    except ValueError:
+        return None
+    return lab.t, lab.on_ground, f"labels from {lab.source}"
+
+
+def _alignment(flight: Flight, mode: str, pos_s: Stream | None) -> tuple[float, np.ndarray]:
+    """(time offset, NED offset of the 3D world) of a flight for the alignment ``mode``."""
+    if mode == "none":
+        return 0.0, np.zeros(3)
+    t0 = flight.t_start
+    if mode == "takeoff":
+        track = status_track(flight)
+        if track is not None:
+            t, g, _ = track
+            up = np.flatnonzero(g[:-1] & ~g[1:])
+            if up.size:
+                t0 = float(t[up[0] + 1])
+    off = np.zeros(3)
+    if pos_s is not None:
+        p = resample_field(pos_s.t, np.asarray(pos_s["position"], np.float64), np.array([t0]), "linear")
+        off[:2] = np.asarray(p, np.float64).reshape(-1)[:2]
+    return t0, off
 
 
 def _altitude_sources(flight: Flight) -> list[tuple[str, Stream]]:
@@ -417,7 +486,7 @@ def _send_series(rec: rr.RecordingStream, plan: _FlightPlan, opts: ViewOptions) 
 
 
 def _send_status(rec: rr.RecordingStream, plan: _FlightPlan) -> None:
-    track = on_ground_track(plan.flight)
+    track = status_track(plan.flight)
     if track is None:
         return
     t, flag, source = track
@@ -493,7 +562,7 @@ def _send_world(rec: rr.RecordingStream, plan: _FlightPlan, opts: ViewOptions) -
     for j, (src, s) in enumerate(_altitude_sources(flight)):
         p = np.asarray(s["position"], dtype=np.float64)
         k = max(1, int(np.ceil(len(s) / opts.trajectory_max_points)))
-        enu = zup_position(p[::k])
+        enu = zup_position(p[::k] - plan.world_offset_ned)
         color = base_color if src == "truth" else _shade(_TAB10[(plan.index + j) % len(_TAB10)], 2)
         rec.log(
             f"{root}/trajectory/{_safe(src)}",
@@ -508,7 +577,9 @@ def _send_world(rec: rr.RecordingStream, plan: _FlightPlan, opts: ViewOptions) -
         tp = clock_s.t[::k]
         cols = {}
         if pos_s is not None:
-            cols["translation"] = zup_position(np.asarray(pos_s["position"], dtype=np.float64)[::k])
+            cols["translation"] = zup_position(
+                np.asarray(pos_s["position"], dtype=np.float64)[::k] - plan.world_offset_ned
+            )
         else:
             cols["translation"] = np.zeros((tp.size, 3))
         if att_s is not None:
@@ -539,7 +610,9 @@ def _send_world(rec: rr.RecordingStream, plan: _FlightPlan, opts: ViewOptions) -
             ent,
             indexes=[_times(s.t[::k], plan.t_offset)],
             columns=rr.Transform3D.columns(
-                translation=zup_position(np.asarray(s["position"], dtype=np.float64)[::k])
+                translation=zup_position(
+                    np.asarray(s["position"], dtype=np.float64)[::k] - plan.world_offset_ned
+                )
             ),
         )
 

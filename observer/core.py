@@ -69,7 +69,7 @@ P_DEAD_RECKONING = 37  # 1: no correction at all (IMU-only dead reckoning)
 P_USE_NET_STATUS = 38  # 1: status from the network; 0: stays as initialised
 P_BA_AIR_GAIN = 39  # factor of the in-air accelerometer-bias update (1: the paper's; alpha: observable part)
 P_PER_SAMPLE = 40  # 1: the gains k0..k6 and beta k5 are per IMU sample (a step of k e), 0: per second
-P_BA_COMBINED = 41  # 1: in the air b_a is the bias of the combined acceleration A (subtracted from both terms)
+P_BA_COMBINED = 41  # 1: in the air b_a is the bias of the combined acceleration A (both terms)
 P_BB_FIRST_ORDER = 42  # 1: the barometer bias is first order (db_b/dt = -beta k5 e_h, no rate state)
 N_PARAM = 43
 

@@ -609,3 +609,18 @@ def test_default_models_are_found_in_the_package_folder(trained, monkeypatch, tm
     monkeypatch.setattr(model_mod, "default_models_path", lambda: missing)
     with pytest.raises(ModelError, match="aio train"):
         Estimator()
+
+
+def test_weighted_mse_reduces_to_mse_and_weighs_axes():
+    import torch
+
+    from estimators.train import WeightedMSE
+
+    torch.manual_seed(0)
+    a, b = torch.randn(64, 3), torch.randn(64, 3)
+    assert torch.allclose(WeightedMSE((2.0, 2.0, 2.0))(a, b), torch.nn.MSELoss()(a, b))
+    # only the third axis wrong: weight 0.25 of 2.25 in all -> a third of the equal-weight loss
+    c = b.clone()
+    c[:, 2] += 1.0
+    full = torch.nn.MSELoss()(c, b)
+    assert float(WeightedMSE((1.0, 1.0, 0.25))(c, b)) == pytest.approx(float(full) * 0.25 * 3 / 2.25)

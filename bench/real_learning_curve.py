@@ -1,0 +1,310 @@
+"""The acceleration estimator on DIDO: test RMSE against the rotor-speed physics model, and a
+learning curve over minutes of real training data, from scratch and fine-tuned from simulation.
+
+One command (issue 16, "Must show")::
+
+    python bench/real_learning_curve.py [--real DIR] [--out /tmp/real_learning_curve]
+        [--epochs 80] [--pretrain-epochs 60] [--fractions 0.125,0.25,0.5,1] [--seeds 0]
+        [--sim-flights 6] [--sim-duration 60] [--threads 1]
+
+What it runs, all through the library behind the CLI:
+
+1. ``aio dataset make --from $AIO_REAL_DATA/dido --splits 0.6,0.15,0.25``: the 17 DIDO sequences,
+   split by whole sequence (deterministic, :func:`flightlog.dataset.split_ids`, seed 0): 10 train,
+   3 validation, 4 test. DIDO's own train/test lists are not in the shared copy, so the split is
+   ours.
+2. ``aio generate --vehicle dido --flights 6 --duration 60``: a small simulated dataset of the
+   DIDO preset (a few minutes of flight, floor to floor).
+3. Pretraining on it: ``aio train --nets acceleration --features
+   motors=rpm,attitude=mocap,anemometer=none,battery=none`` (rotor speeds and the mocap attitude,
+   the inputs DIDO has; targets from the simulator's truth).
+4. For each fraction ``f`` of the real train split (the first ``f`` of every train sequence,
+   ``--train-fraction``): training from scratch, and fine-tuning from step 3 (``--init``), both
+   with the same substitutes. Each run gets the same optimiser budget: ``epochs / f`` epochs (and
+   patience and learning-rate cycle scaled alike), so that a smaller fraction is not also given
+   fewer updates; early stopping on the full validation split.
+5. The test split's RMSE per axis (m/s^2, NED) of each run, beside the physics baseline
+   (:class:`estimators.rotor_baseline.RotorSpeedThrustBaseline`: thrust from rotor speed squared,
+   one coefficient fitted on the train split in the air) and beside the pretrained model applied
+   to the real test flights without any real data.
+
+Prints the table, writes ``learning_curve.png`` and ``learning_curve.json`` in ``--out``. The
+target (issue 16): fine-tuned with a quarter of the data reaches the from-scratch error with all
+of it; the verdict is printed as measured.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+SUBSTITUTES = {"motors": "rpm", "attitude": "mocap", "anemometer": "none", "battery": "none"}
+
+
+def real_root() -> Path:
+    return Path(os.environ.get("AIO_REAL_DATA", Path(__file__).resolve().parents[2] / "shared/data/real"))
+
+
+def rmse_of(metrics: dict) -> dict:
+    m = metrics["networks"]["acceleration"]
+    net = m["network"]["rmse"]
+    base = m["baseline_figures"]["rmse"]
+    return {"net": [net[a] for a in "xyz"], "base": [base[a] for a in "xyz"], "minutes": m["train_minutes"]}
+
+
+def pretrained_on_real(models: Path, real: Path) -> list[float]:
+    """Test RMSE per axis of the simulation-pretrained network on the real test flights."""
+    from estimators.features import dataset_features
+    from estimators.inference import predict_inputs
+    from estimators.model import load_network
+    from flightlog import Dataset
+
+    net = load_network(models, "acceleration")
+    feats = dataset_features(Dataset.open(real, verify=False), net.definition)
+    err = np.concatenate(
+        [predict_inputs(net, feats.flights[f].x) - feats.flights[f].y for f in feats.ids("test")]
+    )
+    return [float(v) for v in np.sqrt((err**2).mean(axis=0))]
+
+
+def plot(rows: list[dict], base: list[float], sim_only: list[float], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from flightlog.storage import write_bytes_atomic
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for kind, style in (("scratch", "o-"), ("finetuned", "s-")):
+        xs = [r["minutes"] for r in rows if r["kind"] == kind]
+        ys = [np.mean(r["rmse"]) for r in rows if r["kind"] == kind]
+        lo = [np.mean(r["rmse"]) - r.get("spread", 0.0) for r in rows if r["kind"] == kind]
+        hi = [np.mean(r["rmse"]) + r.get("spread", 0.0) for r in rows if r["kind"] == kind]
+        label = "from scratch" if kind == "scratch" else "fine-tuned from simulation (dido preset)"
+        ax.plot(xs, ys, style, label=label)
+        if any(h > lo_ for h, lo_ in zip(hi, lo, strict=True)):
+            ax.fill_between(xs, lo, hi, alpha=0.15)
+    ax.axhline(np.mean(base), color="k", ls="--", label="physics: thrust from rotor speed squared")
+    ax.axhline(np.mean(sim_only), color="tab:red", ls=":", label="pretrained on simulation only")
+    ax.set_xscale("log", base=2)
+    ax.set_xlabel("minutes of real training data (DIDO train split)")
+    ax.set_ylabel("test RMSE, mean over x, y, z (m/s^2)")
+    ax.set_title("Acceleration estimator on DIDO (rotor speeds, mocap attitude)")
+    ax.grid(True, alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    write_bytes_atomic(path, buf.getvalue())
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--real", type=Path, default=None, help="DIDO folder (default $AIO_REAL_DATA/dido)")
+    ap.add_argument("--out", type=Path, default=Path("/tmp/real_learning_curve"))
+    ap.add_argument("--epochs", type=int, default=80, help="epochs with all the real data (default 80)")
+    ap.add_argument("--patience", type=int, default=15, help="patience with all the real data (default 15)")
+    ap.add_argument("--pretrain-epochs", type=int, default=60)
+    ap.add_argument("--fractions", default="0.125,0.25,0.5,1")
+    ap.add_argument("--seeds", default="0", help="comma-separated training seeds (default 0)")
+    ap.add_argument("--sim-flights", type=int, default=6)
+    ap.add_argument("--sim-duration", type=float, default=60.0)
+    ap.add_argument("--sim-seed", type=int, default=3)
+    ap.add_argument("--stride", type=float, default=0.05, help="seconds between training windows")
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args(argv)
+
+    from estimators.train import TrainConfig, train
+    from eval.cli import main as aio
+    from flightlog.real_dataset import dataset_from_logs
+
+    t_start = time.perf_counter()
+    src = args.real or real_root() / "dido"
+    if not src.is_dir():
+        print(f"real_learning_curve: no DIDO folder at {src} (set AIO_REAL_DATA)", file=sys.stderr)
+        return 2
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    fractions = [float(f) for f in args.fractions.split(",")]
+    seeds = [int(s) for s in args.seeds.split(",")]
+    real = out / "dido-ds"
+    if not (real / "manifest.json").exists():
+        dataset_from_logs(src, real, (0.6, 0.15, 0.25), seed=0)
+    sim = out / "sim-dido"
+    rc = aio(
+        [
+            "generate",
+            "--out",
+            str(sim),
+            "--vehicle",
+            "dido",
+            "--flights",
+            str(args.sim_flights),
+            "--duration",
+            str(args.sim_duration),
+            "--seed",
+            str(args.sim_seed),
+            "--no-progress",
+        ]
+    )
+    if rc:
+        return rc
+
+    def cfg(**kw) -> TrainConfig:
+        base = dict(
+            nets=("acceleration",),
+            features=dict(SUBSTITUTES),
+            stride_s=args.stride,
+            threads=args.threads,
+        )
+        base.update(kw)
+        return TrainConfig(**base)
+
+    log_lines: list[str] = []
+
+    def log(msg: str) -> None:
+        log_lines.append(msg)
+
+    pre = out / "pretrained"
+    t0 = time.perf_counter()
+    pre_metrics = train(sim, pre, cfg(epochs=args.pretrain_epochs, patience=args.patience), log, False)
+    t_pre = time.perf_counter() - t0
+    sim_only = pretrained_on_real(pre, real)
+
+    rows: list[dict] = []
+    base_full = None
+    base_k = None
+    for f in fractions:
+        scale = 1.0 / f
+        for kind in ("scratch", "finetuned"):
+            per_seed = []
+            for seed in seeds:
+                t0 = time.perf_counter()
+                m = train(
+                    real,
+                    out / f"{kind}-{f:g}-s{seed}",
+                    cfg(
+                        epochs=int(math.ceil(args.epochs * scale)),
+                        patience=int(math.ceil(args.patience * scale)),
+                        cycle_epochs=4.0 * scale,
+                        seed=seed,
+                        train_fraction=f,
+                        init=str(pre) if kind == "finetuned" else None,
+                    ),
+                    log,
+                    False,
+                )
+                r = rmse_of(m)
+                r["seconds"] = time.perf_counter() - t0
+                per_seed.append(r)
+                if f == max(fractions) and kind == "scratch" and base_full is None:
+                    base_full = r["base"]
+                    base_k = m["networks"]["acceleration"].get("baseline_k")
+            net = np.array([r["net"] for r in per_seed])
+            rows.append(
+                {
+                    "kind": kind,
+                    "fraction": f,
+                    "minutes": per_seed[0]["minutes"],
+                    "rmse": net.mean(axis=0).tolist(),
+                    "spread": float(net.mean(axis=1).std()) if len(seeds) > 1 else 0.0,
+                    "per_seed": per_seed,
+                }
+            )
+    total = time.perf_counter() - t_start
+
+    # ---------------------------------------------------------------- table
+    from flightlog import Dataset
+
+    rds = Dataset.open(real, verify=False)
+    split_text = ", ".join(f"{k} {len(v)}" for k, v in sorted(rds.splits.items()))
+    real_minutes = sum(e["duration_s"] for e in rds.entries) / 60.0
+    pre_net = pre_metrics["networks"]["acceleration"]
+    lines = [
+        "Acceleration estimator on DIDO (inputs: 4 rotor speeds esc.rpm, attitude from mocap.q; "
+        "targets mocap.acceleration = DIDO gt_acc)",
+        f"real split by sequence: {split_text}, {real_minutes:.1f} min in all; seeds "
+        + ",".join(map(str, seeds))
+        + f"; epochs {args.epochs} x (1/f), pretraining {args.pretrain_epochs} epochs",
+        f"pretrained on {sim.name}: {pre_net['train_minutes']:.2f} min of simulated train flights, "
+        + (
+            "sim test RMSE x/y/z "
+            + " ".join(f"{pre_net['network']['rmse'][a]:.3f}" for a in "xyz")
+            + " m/s^2"
+            if "network" in pre_net
+            else "no simulated test flight"
+        )
+        + f" ({t_pre:.0f} s)",
+        "",
+        "  real train min | from scratch RMSE x     y     z  mean | fine-tuned RMSE x     y     z  mean",
+    ]
+    by = {(r["kind"], r["fraction"]): r for r in rows}
+    for f in fractions:
+        a, b = by[("scratch", f)], by[("finetuned", f)]
+        lines.append(
+            f"  {a['minutes']:6.2f} (f={f:<5g}) |          "
+            + " ".join(f"{v:.3f}" for v in a["rmse"])
+            + f" {np.mean(a['rmse']):.3f} |        "
+            + " ".join(f"{v:.3f}" for v in b["rmse"])
+            + f" {np.mean(b['rmse']):.3f}"
+        )
+    lines.append(
+        "  physics baseline (thrust from rotor speed^2, k fitted on all train data): "
+        + " ".join(f"{v:.3f}" for v in base_full)
+        + f" mean {np.mean(base_full):.3f}"
+        + (f"  (k = {base_k:.4g} (m/s^2)/(rad/s)^2)" if base_k else "")
+    )
+    lines.append(
+        "  pretrained on simulation only, no real data:                          "
+        + " ".join(f"{v:.3f}" for v in sim_only)
+        + f" mean {np.mean(sim_only):.3f}"
+    )
+    full, quarter = max(fractions), 0.25
+    if ("finetuned", quarter) in by:
+        s_full = float(np.mean(by[("scratch", full)]["rmse"]))
+        ft_q = float(np.mean(by[("finetuned", quarter)]["rmse"]))
+        verdict = "met" if ft_q <= s_full else "not met"
+        lines.append(
+            f"target: fine-tuned with 1/4 of the data ({ft_q:.3f}) <= from scratch with all of it "
+            f"({s_full:.3f}): {verdict}"
+        )
+    ratio_full = np.array(by[("scratch", full)]["rmse"]) / np.array(base_full)
+    ratio_ft = np.array(by[("finetuned", full)]["rmse"]) / np.array(base_full)
+    lines.append(
+        "ratio to the physics baseline with all the data (x y z): from scratch "
+        + " ".join(f"{v:.3f}" for v in ratio_full)
+        + "; fine-tuned "
+        + " ".join(f"{v:.3f}" for v in ratio_ft)
+    )
+    lines.append(f"total {total / 60:.1f} min on {args.threads} thread(s)")
+    text = "\n".join(lines)
+    print(text)
+    plot(rows, base_full, sim_only, out / "learning_curve.png")
+    doc = {
+        "rows": rows,
+        "baseline_rmse": base_full,
+        "sim_only_rmse": sim_only,
+        "pretrain": {"dataset": str(sim), "metrics": pre_net},
+        "config": vars(args) | {"real": str(src), "out": str(out)},
+        "table": text,
+        "log": log_lines,
+    }
+    from flightlog.storage import write_bytes_atomic
+
+    write_bytes_atomic(out / "learning_curve.json", (json.dumps(doc, indent=1, default=str) + "\n").encode())
+    print(f"wrote {out / 'learning_curve.png'}, {out / 'learning_curve.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
