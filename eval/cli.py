@@ -23,6 +23,8 @@ from typing import Any
 
 from flightlog.errors import FlightLogError
 
+from .cli_dataset import add_dataset_parser
+from .cli_gap import add_gap_parser
 from .cli_odometry import add_eval_parser, add_report_parser, add_run_parser
 from .cli_train import add_predict_parser, add_train_parser
 from .cli_validate import add_validate_parser
@@ -275,19 +277,28 @@ def add_view_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", metavar="FILE.rrd", required=True, help="recording to write")
     p.add_argument("--spawn", action="store_true", help="open the rerun viewer on the recording")
     p.add_argument("--png", metavar="FILE.png", help="also write a one-page summary plot of the first flight")
+    p.add_argument(
+        "--align",
+        choices=("none", "start", "takeoff"),
+        default="none",
+        help="time axis of each flight: its own clock (default), from its start, or from its first "
+        "take-off (e.g. a real log beside a simulated flight); start/takeoff also shift each 3D "
+        "trajectory horizontally to the origin at that instant",
+    )
     p.set_defaults(func=cmd_view)
 
 
 def cmd_view(args: argparse.Namespace) -> int:
     from eval.plots import plot_flight_summary
-    from eval.view import write_recording
+    from eval.view import ViewOptions, write_recording
     from flightlog.readers import read_flight
 
     flights = [read_flight(f) for f in args.flights]
     with contextlib.ExitStack() as names:
         for path, flight in zip(args.flights, flights, strict=True):
             names.enter_context(naming_file(path, flight))
-        out = write_recording(flights, Path(args.out), spawn=args.spawn)
+        opts = ViewOptions(align=getattr(args, "align", "none"))
+        out = write_recording(flights, Path(args.out), spawn=args.spawn, options=opts)
         print(f"wrote {out}")
         if args.png:
             print(f"wrote {plot_flight_summary(flights[0], Path(args.png))}")
@@ -568,6 +579,7 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     add_convert_parser,
     add_view_parser,
     add_generate_parser,
+    add_dataset_parser,
     add_effects_parser,
     add_check_parser,
     add_demo_parser,
@@ -577,6 +589,7 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     add_eval_parser,
     add_report_parser,
     add_validate_parser,
+    add_gap_parser,
 ]
 
 

@@ -20,7 +20,12 @@ Conventions of the source (crazyflie-firmware) and what this reader does with th
 * ``motor.m1..m4``: motor commands 0..65535 (the power distribution's output)
   -> ``esc.command = m / 65535``; ``pwm.m1_pwm..m4_pwm``: the PWM applied after the firmware's
   battery-voltage compensation (1.05-1.17 times ``motor.m*`` in CrazyPAD's flights at 3.5 V),
-  also 0..65535 -> ``esc.pwm`` (0..1).
+  also 0..65535 -> ``esc.pwm`` (0..1). Columns in the log's order m1..m4, recorded as
+  ``metadata["motor_labels"] = ["m1", "m2", "m3", "m4"]`` with their places
+  ``metadata["motor_layout"]`` = front-right, rear-right, rear-left, front-left (crazyflie-firmware
+  ``power_distribution``'s X mixer: ``m1 = T - r + p + y``, ``m2 = T - r - p - y``, ``m3 = T + r -
+  p + y``, ``m4 = T + r + p - y``; Bitcraze's motor diagram: M1 front-right CCW). The simulator's
+  rotor order differs (PX4 quad-x); :func:`eval.gap.rotors.rotor_map` maps one to the other.
 * ``pm.vbatMV``: battery voltage in millivolts -> ``battery.voltage`` (V).
 * ``stateEstimate.x/y/z`` (m), ``vx/vy/vz`` (m/s): the onboard Kalman estimate (Lighthouse-aided in
   CrazyPAD), world z up -> NED. ``stateEstimate.ax/ay/az``: world-frame acceleration in g with
@@ -89,6 +94,9 @@ KNOWN_GROUPS = ("acc.", "gyro.", "motor.", "pwm.", "pm.", "stateEstimate.", "con
 _ACC = ("acc.x", "acc.y", "acc.z")
 _GYRO = ("gyro.x", "gyro.y", "gyro.z")
 _MOTOR = tuple(f"motor.m{i}" for i in range(1, 5))
+#: The log's motor labels (esc columns in this order) and where each rotor sits (module docstring).
+MOTOR_LABELS = ("m1", "m2", "m3", "m4")
+MOTOR_LAYOUT = ("front-right", "rear-right", "rear-left", "front-left")
 _PWM = tuple(f"pwm.m{i}_pwm" for i in range(1, 5))
 _POS = tuple(f"stateEstimate.{k}" for k in "xyz")
 _VEL = tuple(f"stateEstimate.v{k}" for k in "xyz")
@@ -209,6 +217,8 @@ def read_crazyflie(path: str | os.PathLike[str]) -> Flight:
         "source": src,
         "format": "crazyflie-csv",
         "reader": "flightlog.crazyflie.read_crazyflie",
+        "motor_labels": list(MOTOR_LABELS),
+        "motor_layout": list(MOTOR_LAYOUT),
         "time_reference": "seconds since the Crazyflie booted (timestamp / 1000)",
         "log_start_s": float(t[0]),
         "t_start_s": float(t[0]),

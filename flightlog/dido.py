@@ -29,7 +29,9 @@ Conventions of the source and what this reader does with them
 * ``meas_rpm``: rotor speeds in units of 1e4 rpm (about 1.45, i.e. 14 500 rpm, in hover); in some
   files a first column holds a timestamp (100 times ``ts``, the same clock) -- a 5-column array
   whose first column is within 1e-3 s of ``100 * ts`` has that column dropped. Stored as
-  ``esc.rpm`` (rpm, one column per rotor, in the file's order).
+  ``esc.rpm`` (rpm, one column per rotor, in the file's order). The source does not say which
+  rotor each column is; ``metadata["motor_labels"]`` names them ``meas_rpm[1..4]`` (the rotor
+  columns after a dropped timestamp) and ``metadata["motor_layout"]`` is None (unknown).
 
 Streams
 -------
@@ -219,4 +221,9 @@ def read_dido(path: str | os.PathLike[str]) -> Flight:
     if params is not None:
         meta["dynamic_params"] = params
         meta["dynamic_params_note"] = "as stored in the file; the source does not document their meaning"
+    esc = next((s for s in streams if s.name == "esc"), None)
+    if esc is not None:
+        n_rotors = np.asarray(esc.fields["rpm"]).reshape(len(esc.t), -1).shape[1]
+        meta["motor_labels"] = [f"meas_rpm[{i + 1}]" for i in range(n_rotors)]
+        meta["motor_layout"] = None
     return Flight(streams, meta)

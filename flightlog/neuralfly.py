@@ -26,7 +26,10 @@ Conventions of the source and what this reader does with them
 * ``pwm``: four motor commands in the flight controller's output units. The source does not state
   their range; on the nine shared flights the mean of the four fits ``115 + 1870 * T_sp`` (T_sp the
   normalised collective thrust set point, 0..1) with correlation 0.99, i.e. a 0..2000 scale, so
-  ``command = pwm / 2000`` clipped to [0, 1]; the raw values are kept in ``esc.pwm``.
+  ``command = pwm / 2000`` clipped to [0, 1]; the raw values are kept in ``esc.pwm``. The
+  source does not give the motor order; the vehicle runs PX4, so the columns are taken as PX4's
+  outputs 1-4 of a quad-x frame (front-right, rear-left, front-left, rear-right; an assumption):
+  ``metadata["motor_labels"] = ["pwm[0]", ..., "pwm[3]"]`` and ``metadata["motor_layout"]``.
 * ``fa``: the residual aerodynamic force the Neural-Fly authors computed (N, world frame).
 
 Streams
@@ -166,6 +169,8 @@ def read_neuralfly(path: str | os.PathLike[str]) -> Flight:
         "source": src,
         "format": "neural-fly-csv",
         "reader": "flightlog.neuralfly.read_neuralfly",
+        "motor_labels": [f"pwm[{i}]" for i in range(pwm.shape[1])],
+        "motor_layout": ["front-right", "rear-left", "front-left", "rear-right"][: pwm.shape[1]],
         "dataset": "Neural-Fly (O'Connell, Shi et al., Science Robotics 2022), data/experiment",
         "time_reference": "seconds from the start of the flight (column t)",
         "source_frames": {

@@ -76,6 +76,49 @@ def configure_sensors(
         switches[name] = on
     if any(config.effects.get(name) != on for name, on in switches.items()):
         config = config.with_effects(**switches)
+    return _agree_error_params(config, sensors)
+
+
+def _agree_error_params(config: SimConfig, sensors: SensorSuiteParams) -> tuple[SimConfig, SensorSuiteParams]:
+    """The parameters of the sensor-stream errors (:mod:`sim.sensors.stream_errors`) made the same
+    in the vehicle (its ``[<error name>]`` tables: ``--config [vehicle.imu_scale_bias]``) and in
+    the sensor parameters (``SensorSuiteParams.errors``): a table of the vehicle sets the suite's
+    parameters, parameters given only to the suite are written into the vehicle (so the flight's
+    metadata ``effects.<name>.params`` are the ones used); both given and different raises a
+    :class:`ValidationError`. With neither (the default) nothing changes."""
+    from .sensors.stream_errors import STREAM_ERRORS
+
+    in_vehicle = {n: p for n, p in config.vehicle.extra_effects if n in STREAM_ERRORS}
+    in_suite = dict(sensors.errors)
+    if not in_vehicle and not in_suite:
+        return config, sensors
+    for name in sorted(set(in_vehicle) & set(in_suite)):
+        if in_vehicle[name] != in_suite[name]:
+            raise ValidationError(
+                f"sensor error '{name}': parameters given both in the vehicle ([vehicle.{name}]: "
+                f"{in_vehicle[name]}) and in the sensor parameters ({in_suite[name]}), and they differ"
+            )
+    merged = {**in_suite, **in_vehicle}
+    n_anem = config.vehicle.n_anemometers
+    prm = merged.get("anemometer_gain_offset")
+    if prm is not None:
+        for key in ("gain", "offset"):
+            n = len(np.atleast_1d(getattr(prm, key)))
+            if n not in (1, n_anem):
+                raise ValidationError(
+                    f"[vehicle.anemometer_gain_offset] {key}: {n} values for the vehicle's "
+                    f"{n_anem} anemometer channels (give 1 or {n_anem})"
+                )
+    if set(in_suite) - set(in_vehicle):
+        extra = dict(config.vehicle.extra_effects)
+        extra.update({n: p for n, p in in_suite.items() if n not in in_vehicle})
+        config = SimConfig(
+            effects=dict(config.effects),
+            vehicle=replace(config.vehicle, extra_effects=tuple(extra.items())),
+            physics_rate_hz=config.physics_rate_hz,
+        )
+    if merged != in_suite:
+        sensors = replace(sensors, errors=tuple(sorted(merged.items())))
     return config, sensors
 
 

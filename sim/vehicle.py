@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import importlib
 import tomllib
 import typing
 from collections.abc import Mapping
@@ -131,7 +132,8 @@ class VehicleParams:
     #: the preset the parameters come from (``assets/vehicles/<preset>.toml``, "paper" for
     #: ``assets/quadrotor.toml``); overrides applied on top keep the name
     preset: str = "paper"
-    #: parameters of the effects of the kernel's extension point (:mod:`sim.effects.extension`):
+    #: parameters of the effects of the kernel's extension point (:mod:`sim.effects.extension`)
+    #: and of the sensor-stream errors (:mod:`sim.sensors.stream_errors`, e.g. ``imu_scale_bias``):
     #: ``(name, params)`` pairs sorted by name (a mapping is accepted); an effect not listed uses
     #: its dataclass defaults (:meth:`extra_params`). A table ``[<effect name>]`` of a vehicle file
     extra_effects: tuple[tuple[str, Any], ...] = ()
@@ -209,7 +211,7 @@ class VehicleParams:
 
         raw = self.extra_effects
         pairs = list(raw.items()) if isinstance(raw, Mapping) else [tuple(p) for p in raw]
-        known = extension.extra_names()
+        known = {**extension.extra_names(), **_stream_error_entries()}
         out = []
         for name, params in pairs:
             entry = known.get(name)
@@ -227,13 +229,14 @@ class VehicleParams:
         object.__setattr__(self, "extra_effects", tuple(sorted(out, key=lambda p: p[0])))
 
     def extra_params(self, name: str) -> Any:
-        """The parameters of extension effect ``name``: the vehicle's, else its defaults."""
+        """The parameters of extension effect or sensor-stream error ``name``: the vehicle's,
+        else its defaults."""
         for key, params in self.extra_effects:
             if key == name:
                 return params
         from .effects import extension
 
-        return extension.extra_names()[name].params_cls()
+        return {**extension.extra_names(), **_stream_error_entries()}[name].params_cls()
 
     # ------------------------------------------------------------------ derived arrays (read-only)
     @property
@@ -287,11 +290,22 @@ _VEHICLE_SCALARS = tuple(
 )
 
 
+def _stream_error_entries() -> dict[str, Any]:
+    """The registered sensor-stream errors (:data:`sim.sensors.stream_errors.STREAM_ERRORS`)."""
+    registry.import_effect_modules()
+    # looked up by name, not imported: the vehicle needs only the errors' parameter classes, and
+    # an import statement here would put every sensor module among the sources the compiled flight
+    # loop's disk cache depends on (sim.jit.source_files follows import statements)
+    return importlib.import_module("sim.sensors.stream_errors").STREAM_ERRORS
+
+
 def _extra_sections() -> dict[str, type]:
-    """Effect name -> parameter class of the kernel's extension effects (tables named after them)."""
+    """Effect name -> parameter class of the kernel's extension effects and of the sensor-stream
+    errors (tables named after them)."""
     from .effects import extension
 
-    return {name: e.params_cls for name, e in extension.extra_names().items()}
+    entries = {**extension.extra_names(), **_stream_error_entries()}
+    return {name: e.params_cls for name, e in entries.items()}
 #: vehicle fields that may be absent (their default applies)
 _VEHICLE_OPTIONAL = ("anemometer_mount", "preset")
 
@@ -608,7 +622,7 @@ class SimConfig:
             return None
         from .effects import extension
 
-        if name in extension.EXTRA_EFFECTS:
+        if name in extension.EXTRA_EFFECTS or name in _stream_error_entries():
             return self.vehicle.extra_params(name)
         for section in EFFECT_SECTIONS:
             value = getattr(self.vehicle, section)

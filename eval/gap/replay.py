@@ -31,6 +31,41 @@ the log::
   in-plane speed), fitted with ``k_T`` (it is 0 when the fit split has too little speed to tell).
 * On the floor (phase ``floor`` of :func:`eval.gap.phases.segment_phases`) with thrust below the
   weight, the floor carries the rest: ``f_pred = R^T (0, 0, -g)``.
+* ``b`` (m/s^2, body FRD): the accelerometer's bias, added to the prediction where the specific
+  force is measured by ``imu.accel`` (below).
+
+Accelerometer bias
+------------------
+A MEMS accelerometer reads ``f + b``; ``b`` holds a turn-on part drawn at every power-up (its
+repeatability is of the size of the bias: 20 mg per axis in the simulator's IMU model, PX4 SITL's
+ADIS16448 defaults) and the unit's constant part. Left in the residual it is read as drag (``x``,
+``y``: a bias over a mostly one-signed speed), as a thrust coefficient (``z``: ``b_z / g`` of
+``k_T``), and then as wind or added mass. It is calibrated per flight, each log being one power-up:
+
+* **at rest** (:func:`at_rest_accel_bias_se`): on the floor the vehicle is still, so the
+  accelerometer must read ``R^T (0, 0, -g)`` whatever the rotors, the mass or the wind do; the
+  mean of ``imu.accel - R^T (0, 0, -g)`` over the floor samples (0.5 s from each touchdown and
+  liftoff, mocap speed below 5 cm/s) is ``b``, with a standard error from 0.25 s block means. No
+  dynamics effect acts there, so none is absorbed; only the accelerometer's own errors are (a
+  constant bias of a single flight cannot be told from its turn-on bias; a scale error ``k_z``
+  shows as ``-g k_z``, as it does in hover).
+* **in flight**, for a fit flight without a floor segment: an intercept per flight and axis in
+  the least squares of ``k_T`` and ``d`` (x, y: ``f_j = -d_j v_j + b_j``; z: ``-f_z = k_T s + d_z
+  v_z - b_z``). Drag is odd in the speed and the bias even, so ``x``/``y`` need hover or speed of
+  both signs; ``z`` needs thrust variation. An intercept whose variance inflation factor exceeds
+  10 is not identifiable and is held at 0 (``accel_bias_source`` says so; ``k_T`` or ``d`` then
+  carry it, as before).
+
+:func:`fit_nominal` keeps each fit flight's ``b`` (``per_flight_accel_bias``), their mean
+(``accel_bias``: the value for a flight with no floor segment) and spread (``accel_bias_std``),
+and ``tau`` (``accel_bias_between``): the spread between flights less their at-rest standard error
+(method of moments, with three or more flights at rest; else the 20 mg prior). The replay gives a
+flight with a floor segment ``b = accel_bias + w (b_rest - accel_bias)``, ``w = tau^2 / (tau^2 +
+se^2)`` per axis (:func:`accel_bias_of`): its own value where biases differ between power-ups
+(the simulator draws them per flight), the shared value where the flights of one unit agree
+within their error. ``accel_bias_at_rest = False`` applies ``accel_bias`` to every flight. The
+``imu_kinematic_*`` channels (the sensor against the mocap) are not calibrated: a sensor error
+stays visible there.
 
 The measured specific force is ``imu.accel`` where the log has it, else ``R^T (a - g)`` with ``a``
 the NED acceleration of ``mocap`` (its ``acceleration``, else the Savitzky-Golay derivative of its
@@ -43,7 +78,9 @@ Other channels
 * ``motor_share_m<i>`` (1): ``u_i / sum_j u_j`` against the nominal share (fitted on the fit split,
   ``1/K`` without one); airborne samples only. A weak rotor makes the controller command it more.
 * ``imu_kinematic_x/y/z`` (m/s^2 FRD): ``imu.accel`` against ``R^T (a_mocap - g)``; the part of the
-  accelerometer no rigid-body motion explains (vibration, turbulence, sensor errors).
+  accelerometer no rigid-body motion explains (vibration, turbulence, sensor errors). ``a_mocap``
+  is :func:`acceleration_ned`: the mocap's acceleration, else the derivative of its velocity,
+  else the second Savitzky-Golay derivative (quadratic, 0.1 s) of its position.
 * ``gyro_x/y/z`` (rad/s FRD): ``imu.gyro`` against 0 (the nominal is a vehicle at rest in
   rotation); meaningful only against reference flights (a distribution comparison).
 
@@ -55,6 +92,7 @@ Kolmogorov-Smirnov distances (:mod:`scipy.stats`) and Welch spectra.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -69,6 +107,9 @@ from flightlog.frames import rotate_to_body, rotate_to_inertial
 from .phases import PHASES, motor_input, segment_phases
 
 GRAVITY = 9.80665
+#: prior flight-to-flight (turn-on) spread of an accelerometer bias, m/s^2 per axis: 20 mg, the
+#: simulator's IMU model (``sim.sensors.imu.ImuParams.accel_turn_on_sigma``, PX4 SITL's ADIS16448)
+TURN_ON_SIGMA = 20e-3 * 9.8
 
 
 # --------------------------------------------------------------------------------------------
@@ -82,6 +123,14 @@ class NominalModel:
     thrust_coefficient: float  # k_T, m/s^2 per unit^2 of the input
     thrust_coefficient_std: float = float("nan")  # spread of per-flight fits (m/s^2 per unit^2)
     linear_drag: tuple[float, float, float] = (0.0, 0.0, 0.0)  # d, 1/s per body axis (FRD)
+    # accelerometer bias b (m/s^2, body FRD; module docstring "Accelerometer bias")
+    accel_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)  # for a flight without its own at-rest value
+    accel_bias_std: tuple[float, float, float] = (float("nan"),) * 3  # flight-to-flight spread
+    accel_bias_at_rest: bool = True  # replay calibrates each flight on its own at-rest samples
+    # tau: the spread of the bias between flights (power-ups) less their estimation error
+    accel_bias_between: tuple[float, float, float] = (TURN_ON_SIGMA,) * 3
+    per_flight_accel_bias: list[list[float]] = field(default_factory=list)
+    accel_bias_source: list[str] = field(default_factory=list)  # per fit flight: how it was found
     motor_share: tuple[float, ...] = ()
     gravity: float = GRAVITY
     vehicle: str | None = None
@@ -103,6 +152,12 @@ class NominalModel:
             "thrust_coefficient_std": self.thrust_coefficient_std,
             "per_flight_thrust_coefficient": list(self.per_flight_thrust_coefficient),
             "linear_drag": list(self.linear_drag),
+            "accel_bias": list(self.accel_bias),
+            "accel_bias_std": list(self.accel_bias_std),
+            "accel_bias_at_rest": self.accel_bias_at_rest,
+            "accel_bias_between": list(self.accel_bias_between),
+            "per_flight_accel_bias": [list(b) for b in self.per_flight_accel_bias],
+            "accel_bias_source": list(self.accel_bias_source),
             "motor_share": list(self.motor_share),
             "mass": self.mass,
             "parasitic_drag": self.drag_params is not None,
@@ -193,16 +248,144 @@ def _derivative(t: np.ndarray, x: np.ndarray, window_s: float = 0.1) -> np.ndarr
     return sps.savgol_filter(x, n, 2, deriv=1, delta=dt, axis=0)
 
 
+_MEMO: OrderedDict = OrderedDict()
+_MEMO_SIZE = 64
+
+
+def _memo(flight: Flight, key: tuple, compute: Callable[[], Any], model: Any = None) -> Any:
+    """``compute()`` remembered for ``flight`` (and ``model``, when the value depends on it) under
+    ``key``; both are held by the entry and compared by identity, so that their ids are not reused
+    while cached (flights are read-only; a model is not changed after its fit)."""
+    k = (id(flight), id(model), *key)
+    hit = _MEMO.get(k)
+    if hit is not None and hit[0] is flight and hit[1] is model:
+        _MEMO.move_to_end(k)
+        return hit[2]
+    value = compute()
+    _MEMO[k] = (flight, model, value)
+    while len(_MEMO) > _MEMO_SIZE:
+        _MEMO.popitem(last=False)
+    return value
+
+
+def _tkey(t: np.ndarray) -> tuple:
+    t = np.asarray(t, float)
+    return (t.size, float(t[0]) if t.size else 0.0, float(t[-1]) if t.size else 0.0, float(t.sum()))
+
+
+def phases_of(flight: Flight, t: np.ndarray):
+    """:func:`eval.gap.phases.segment_phases` of ``flight`` on ``t`` with its default thresholds,
+    remembered per flight and clock (the replay, its channels and the candidates ask for the same
+    phases many times)."""
+    return _memo(flight, ("phases", *_tkey(t)), lambda: segment_phases(flight, t))
+
+
+def _second_derivative(t: np.ndarray, x: np.ndarray, window_s: float = 0.1) -> np.ndarray:
+    """Savitzky-Golay second derivative (quadratic, ``window_s`` wide) on a near-uniform clock."""
+    dt = float(np.median(np.diff(t)))
+    n = max(5, int(round(window_s / dt)) | 1)
+    if len(t) <= n:
+        return np.gradient(np.gradient(x, t, axis=0), t, axis=0)
+    return sps.savgol_filter(x, n, 2, deriv=2, delta=dt, axis=0)
+
+
 def acceleration_ned(flight: Flight) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(t, a)``: the mocap acceleration (NED m/s^2), given or differentiated from its velocity."""
+    """``(t, a)``: the mocap acceleration (NED m/s^2): given, else the Savitzky-Golay derivative
+    (quadratic, 0.1 s) of its velocity, else the second derivative of its position (a simulated
+    flight's mocap: position and attitude only); None without any of them."""
     if "mocap" not in flight:
         return None
     m = flight["mocap"]
     if "acceleration" in m.fields:
         return m.t, np.asarray(m.fields["acceleration"], float)
     if "velocity" in m.fields and len(m.t) > 5:
-        return m.t, _derivative(m.t, np.asarray(m.fields["velocity"], float))
+        return _memo(
+            flight, ("acc_v",), lambda: (m.t, _derivative(m.t, np.asarray(m.fields["velocity"], float)))
+        )
+    if "position" in m.fields and len(m.t) > 5:
+        return _memo(
+            flight,
+            ("acc_p",),
+            lambda: (m.t, _second_derivative(m.t, np.asarray(m.fields["position"], float))),
+        )
     return None
+
+
+def at_rest_accel_bias_se(
+    flight: Flight,
+    gravity: float = GRAVITY,
+    edge_s: float = 0.5,
+    min_s: float = 0.5,
+    max_speed: float = 0.05,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(bias, se)``: the accelerometer bias (3,) FRD m/s^2 of this flight from its samples at
+    rest on the floor, and its standard error (from 0.25 s block means):
+    the mean of ``imu.accel - R^T (0, 0, -g)`` over the ``floor`` phase less ``edge_s`` at each end
+    of every floor run (touchdown, liftoff), where the mocap speed is below ``max_speed`` (when
+    the log has a mocap position or velocity); None with less than ``min_s`` seconds of such
+    samples, or without ``imu.accel`` or a full attitude (module docstring)."""
+    if not _has(flight, "imu.accel"):
+        return None
+
+    def compute():
+        imu = flight["imu"]
+        t = np.asarray(imu.t, float)
+        q = attitude(flight, t)
+        if q is None or len(t) < 2:
+            return None
+        ph = phases_of(flight, t)
+        rest = np.zeros(len(t), bool)
+        for a0, a1 in ph.spans("floor"):
+            rest |= (t >= a0 + edge_s) & (t <= a1 - edge_s)
+        v = velocity_ned(flight, t)
+        if v is not None:
+            rest &= np.linalg.norm(v, axis=1) < max_speed
+        dt = float(np.median(np.diff(t)))
+        if rest.sum() * dt < min_s:
+            return None
+        g_body = rotate_to_body(q[rest], np.tile([0.0, 0.0, -gravity], (int(rest.sum()), 1)))
+        e = np.asarray(imu.fields["accel"], float)[rest] - g_body
+        # standard error from the means of 0.25 s blocks (idle-motor vibration is not white)
+        nb = max(1, int(round(0.25 / dt)))
+        m = (len(e) // nb) * nb
+        blocks = e[:m].reshape(-1, nb, 3).mean(axis=1)
+        se = blocks.std(axis=0, ddof=1) / np.sqrt(len(blocks)) if len(blocks) > 1 else np.full(3, np.inf)
+        return np.mean(e, axis=0), se
+
+    return _memo(flight, ("rest_bias", gravity, edge_s, min_s, max_speed), compute)
+
+
+def at_rest_accel_bias(flight: Flight, gravity: float = GRAVITY) -> np.ndarray | None:
+    """The accelerometer bias (3,) FRD m/s^2 of this flight at rest (:func:`at_rest_accel_bias_se`)."""
+    r = at_rest_accel_bias_se(flight, gravity)
+    return None if r is None else r[0]
+
+
+def accel_bias_of(flight: Flight, model: NominalModel | None) -> np.ndarray:
+    """The accelerometer bias (3,) the replay adds to the predicted specific force of ``flight``:
+    its own at-rest value where the model calibrates at rest and the flight has one, else the
+    model's ``accel_bias``; zero where the specific force is not measured by ``imu.accel``."""
+    if model is None or not _has(flight, "imu.accel"):
+        return np.zeros(3)
+    b0 = np.asarray(model.accel_bias, float)
+    if model.accel_bias_at_rest:
+        r = at_rest_accel_bias_se(flight, model.gravity)
+        if r is not None:
+            return b0 + at_rest_weight(flight, model) * (r[0] - b0)
+    return b0
+
+
+def at_rest_weight(flight: Flight, model: NominalModel | None) -> np.ndarray:
+    """Per axis, the weight ``w = tau^2 / (tau^2 + se^2)`` of the flight's own at-rest bias
+    against the model's ``accel_bias`` in :func:`accel_bias_of` (``tau`` the model's
+    ``accel_bias_between``, ``se`` the at-rest standard error); 0 without an at-rest value."""
+    if model is None or not model.accel_bias_at_rest or not _has(flight, "imu.accel"):
+        return np.zeros(3)
+    r = at_rest_accel_bias_se(flight, model.gravity)
+    if r is None:
+        return np.zeros(3)
+    tau2 = np.asarray(model.accel_bias_between, float) ** 2
+    return np.where(tau2 > 0, tau2 / (tau2 + r[1] ** 2), 0.0)
 
 
 def measured_specific_force(flight: Flight) -> tuple[np.ndarray, np.ndarray, str] | None:
@@ -239,7 +422,7 @@ def measured_specific_force_norm(flight: Flight) -> tuple[np.ndarray, np.ndarray
 def _ground_ratio(flight: Flight, model: NominalModel, t: np.ndarray, phases=None) -> np.ndarray:
     if model.ground_effect_params is None or model.rotor_radius is None:
         return np.ones(len(t))
-    ph = phases if phases is not None else segment_phases(flight, t)
+    ph = phases if phases is not None else phases_of(flight, t)
     if ph.height is None or not ph.height_reference.startswith("floor level"):
         return np.ones(len(t))
     from sim.effects.ground_effect import thrust_ratio
@@ -264,11 +447,17 @@ def _drag_per_mass(model: NominalModel, va_body: np.ndarray) -> np.ndarray:
 
 
 def predicted_specific_force(flight: Flight, model: NominalModel, t: np.ndarray) -> np.ndarray:
-    """``f_pred`` (n, 3) FRD m/s^2 on ``t`` (module docstring)."""
+    """``f_pred`` (n, 3) FRD m/s^2 on ``t`` (module docstring): the force model, without the
+    accelerometer's bias (:func:`accel_bias_of`); remembered per flight, model and clock, and
+    returned read-only."""
+    return _memo(flight, ("f_model", *_tkey(t)), lambda: _predicted_specific_force(flight, model, t), model)
+
+
+def _predicted_specific_force(flight: Flight, model: NominalModel, t: np.ndarray) -> np.ndarray:
     q = attitude(flight, t)
     if q is None:
         raise ValueError("predicted_specific_force needs an attitude (mocap.q or attitude.q)")
-    ph = segment_phases(flight, t)
+    ph = phases_of(flight, t)
     thrust = thrust_per_mass(flight, model, t, ph)
     f = np.zeros((len(t), 3))
     f[:, 2] = -thrust
@@ -278,11 +467,12 @@ def predicted_specific_force(flight: Flight, model: NominalModel, t: np.ndarray)
     floor = (ph.labels == "floor") & (thrust < model.gravity)
     if floor.any():
         f[floor] = rotate_to_body(q[floor], np.tile([0.0, 0.0, -model.gravity], (int(floor.sum()), 1)))
+    f.setflags(write=False)
     return f
 
 
 def predicted_specific_force_norm(flight: Flight, model: NominalModel, t: np.ndarray) -> np.ndarray:
-    ph = segment_phases(flight, t)
+    ph = phases_of(flight, t)
     thrust = thrust_per_mass(flight, model, t, ph)
     floor = (ph.labels == "floor") & (thrust < model.gravity)
     return np.where(floor, model.gravity, thrust)
@@ -355,7 +545,15 @@ def _axis_channel(axis: int, name: str) -> Channel:
         return t, f[:, axis]
 
     def predicted(flight: Flight, model: NominalModel | None, t: np.ndarray) -> np.ndarray:
-        return predicted_specific_force(flight, model, t)[:, axis]
+        # the three axes share one evaluation (per flight, model and clock)
+        key = ("f_pred", *_tkey(t))
+        f = _memo(
+            flight,
+            key,
+            lambda: predicted_specific_force(flight, model, t) + accel_bias_of(flight, model),
+            model,
+        )
+        return f[:, axis].copy()
 
     return Channel(
         name, "m/s^2", measured, predicted, _needs_force, description=f"specific force {'xyz'[axis]} FRD"
@@ -378,7 +576,7 @@ register_channel(
 
 
 def _airborne(flight: Flight, t: np.ndarray) -> np.ndarray:
-    return segment_phases(flight, t).labels != "floor"
+    return phases_of(flight, t).labels != "floor"
 
 
 def _share_channel(i: int) -> Channel:
@@ -414,12 +612,28 @@ for _i in range(4):
     register_channel(_share_channel(_i))
 
 
+IMU_KINEMATIC_CHANNELS = ("imu_kinematic_x", "imu_kinematic_y", "imu_kinematic_z")
+
+
+def kinematic_specific_force(flight: Flight, t: np.ndarray, gravity: float = GRAVITY) -> np.ndarray:
+    """``R^T (a - g)`` (n, 3) FRD m/s^2 on ``t`` from the mocap (:func:`acceleration_ned`) and the
+    attitude: the specific force of the rigid-body motion (the ``imu_kinematic_*`` prediction);
+    NaN outside the mocap's span."""
+    ta, a = acceleration_ned(flight)
+    a_t = np.stack([np.interp(t, ta, a[:, j], left=np.nan, right=np.nan) for j in range(3)], axis=1)
+    out = np.full((len(t), 3), np.nan)
+    ok = np.all(np.isfinite(a_t), axis=1)
+    if ok.any():
+        out[ok] = rotate_to_body(attitude(flight, t[ok]), a_t[ok] - np.array([0.0, 0.0, gravity]))
+    return out
+
+
 def _kin_channel(axis: int) -> Channel:
     def needs(flight: Flight) -> str | None:
         if not _has(flight, "imu.accel"):
             return "no imu.accel"
         if acceleration_ned(flight) is None:
-            return "no mocap velocity/acceleration"
+            return "no mocap acceleration, velocity or position"
         if attitude(flight, np.array([flight.t_start])) is None:
             return "no attitude"
         return None
@@ -429,10 +643,9 @@ def _kin_channel(axis: int) -> Channel:
         return imu.t, np.asarray(imu.fields["accel"], float)[:, axis]
 
     def predicted(flight: Flight, model: NominalModel | None, t: np.ndarray) -> np.ndarray:
-        ta, a = acceleration_ned(flight)
-        a_t = np.stack([np.interp(t, ta, a[:, j]) for j in range(3)], axis=1)
         g = model.gravity if model is not None else GRAVITY
-        return rotate_to_body(attitude(flight, t), a_t - np.array([0.0, 0.0, g]))[:, axis]
+        key = ("kin_pred", g, *_tkey(t))
+        return _memo(flight, key, lambda: kinematic_specific_force(flight, t, g))[:, axis].copy()
 
     return Channel(
         f"imu_kinematic_{'xyz'[axis]}",
@@ -470,17 +683,50 @@ for _i in range(3):
 # --------------------------------------------------------------------------------------------
 # fit and replay
 # --------------------------------------------------------------------------------------------
+def _ls_with_intercepts(
+    cols: list[np.ndarray], y: np.ndarray, groups: np.ndarray, free: Sequence[int], max_vif: float = 10.0
+) -> tuple[np.ndarray, dict[int, float], list[int]]:
+    """Least squares of ``y`` on the shared columns ``cols`` plus one intercept column per group
+    of ``free`` (the rows of ``groups == g``). An intercept whose variance inflation factor
+    ``|a_j|^2 / |a_j - P a_j|^2`` (``P`` the projection on the other columns) exceeds ``max_vif``
+    (the shared columns nearly constant over its rows: speed of one sign, thrust without
+    variation) is not identifiable: every such intercept is dropped (held at 0) and the rest
+    refitted. Returns the shared coefficients, the intercept of each kept group and the dropped
+    groups."""
+    free = list(free)
+    dropped: list[int] = []
+    while True:
+        icols = [(groups == g).astype(float) for g in free]
+        A = np.column_stack([*cols, *icols]) if (cols or icols) else np.zeros((len(y), 0))
+        bad = []
+        for j, g in enumerate(free):
+            others = np.delete(A, len(cols) + j, axis=1)
+            a_j = icols[j]
+            res = a_j - others @ np.linalg.lstsq(others, a_j, rcond=None)[0] if others.shape[1] else a_j
+            rr = float(res @ res)
+            if rr <= 0.0 or float(a_j @ a_j) / rr > max_vif:
+                bad.append(g)
+        if not bad:
+            sol = np.linalg.lstsq(A, y, rcond=None)[0] if A.shape[1] else np.zeros(0)
+            return sol[: len(cols)], {g: float(sol[len(cols) + j]) for j, g in enumerate(free)}, dropped
+        free = [g for g in free if g not in bad]
+        dropped += bad
+
+
 def fit_nominal(
     flights: Sequence[Flight],
     vehicle: str | None = None,
     input: str | None = None,
     fit_linear_drag: bool = True,
     min_speed_for_drag: float = 0.5,
+    fit_accel_bias: bool = True,
 ) -> NominalModel:
     """Calibrate the nominal model on the fit split (module docstring): ``k_T`` by least squares
     on the airborne samples (z specific force where the log has a full attitude, else the
-    magnitude), the linear drag ``d`` where the flights reach ``min_speed_for_drag`` m/s, and the
-    mean airborne motor shares. ``thrust_coefficient_std`` is the spread of per-flight fits."""
+    magnitude), the linear drag ``d`` where the flights reach ``min_speed_for_drag`` m/s, the
+    accelerometer bias of each flight (``fit_accel_bias``; at rest where the flight has a floor
+    segment, else with ``k_T`` and ``d`` where identifiable: module docstring) and the mean
+    airborne motor shares. ``thrust_coefficient_std`` is the spread of per-flight fits."""
     if not flights:
         raise ValueError("fit_nominal: no flights to fit on")
     defaults = _vehicle_defaults(vehicle)
@@ -490,24 +736,24 @@ def fit_nominal(
         raise ValueError("fit_nominal: every fit flight needs a motor stream (esc.command/rpm/pwm)")
     src = input or sources[0][0]
     model = NominalModel(input=src, thrust_coefficient=1.0, vehicle=vehicle, notes=notes, **defaults)
-    rows_k: list[np.ndarray] = []
-    rows_y: list[np.ndarray] = []
-    vas: list[np.ndarray] = []
-    fxy: list[np.ndarray] = []
+    # per fit flight with a full attitude: s = r_ge sum u^2, va (body air velocity), the measured
+    # specific force less the parasitic drag and the at-rest bias, and whether its bias is free
+    full_rows: list[dict[str, Any]] = []
+    norm_rows: list[tuple[np.ndarray, np.ndarray]] = []
     shares: list[np.ndarray] = []
-    per_flight = []
     for f in flights:
         full = _needs_force(f) is None
         if full:
             t, fm, _ = measured_specific_force(f)
         else:
             t, fn = measured_specific_force_norm(f)
-        ph = segment_phases(f, t)
+        ph = phases_of(f, t)
         air = ph.labels != "floor"
         if air.sum() < 10:
             continue
         u = _input_values(f, src, t)
         s = _ground_ratio(f, model, t, ph) * np.sum(u * u, axis=1)
+        name = str(f.metadata.get("source", ""))
         if full:
             q = attitude(f, t)
             v = velocity_ned(f, t)
@@ -515,41 +761,109 @@ def fit_nominal(
             quad = _drag_per_mass(
                 NominalModel(src, 1.0, drag_params=model.drag_params, mass=model.mass, rho=model.rho), va
             )
-            y = -(fm[:, 2] - quad[:, 2])  # = k s + d_z va_z
-            rows_k.append(np.stack([s[air], va[air, 2]], 1))
-            rows_y.append(y[air])
-            vas.append(va[air])
-            fxy.append((fm - quad)[air, :2])
+            sensor = fit_accel_bias and _has(f, "imu.accel")
+            rest_se = at_rest_accel_bias_se(f, model.gravity) if sensor else None
+            rest = None if rest_se is None else rest_se[0]
+            b0 = rest if rest is not None else np.zeros(3)
+            full_rows.append(
+                {
+                    "name": name,
+                    "s": s[air],
+                    "va": va[air],
+                    "f": (fm - quad - b0)[air],
+                    "bias": b0,
+                    "source": "at rest"
+                    if rest is not None
+                    else ("in flight" if sensor else "none (no imu.accel)"),
+                    "free": sensor and rest is None,
+                    "se": rest_se[1] if rest_se is not None else np.full(3, np.nan),
+                    "known": np.full(3, sensor),
+                }
+            )
         else:
-            rows_k.append(np.stack([s[air], np.zeros(int(air.sum()))], 1))
-            rows_y.append(fn[air])
-        per_flight.append(
-            float(np.dot(rows_k[-1][:, 0], rows_y[-1]) / np.dot(rows_k[-1][:, 0], rows_k[-1][:, 0]))
-        )
+            norm_rows.append((s[air], fn[air]))
         uu = u[air]
         tot = uu.sum(axis=1)
         shares.append((uu[tot > 0] / tot[tot > 0, None]).mean(axis=0))
-        model.fitted_on.append(str(f.metadata.get("source", "")))
-    if not rows_k:
+        model.fitted_on.append(name)
+    if not full_rows and not norm_rows:
         raise ValueError("fit_nominal: no airborne samples in the fit flights")
-    A = np.concatenate(rows_k)
-    y = np.concatenate(rows_y)
+    per_flight: list[float] = []
     d = [0.0, 0.0, 0.0]
-    if vas and fit_linear_drag and np.percentile(np.abs(A[:, 1]), 90) > 0.2 * min_speed_for_drag:
-        sol, *_ = np.linalg.lstsq(A, y, rcond=None)
-        k, d[2] = float(sol[0]), float(sol[1])
-    else:
-        k = float(np.dot(A[:, 0], y) / np.dot(A[:, 0], A[:, 0]))
-    if vas and fit_linear_drag:
-        va = np.concatenate(vas)
-        fx = np.concatenate(fxy)
+    if full_rows:
+        groups = np.concatenate([np.full(len(r["s"]), i) for i, r in enumerate(full_rows)])
+        free = [i for i, r in enumerate(full_rows) if r["free"]]
+        S = np.concatenate([r["s"] for r in full_rows])
+        va = np.concatenate([r["va"] for r in full_rows])
+        F = np.concatenate([r["f"] for r in full_rows])
+        # z: -f_z = k s + d_z va_z - b_z (the intercept fitted is -b_z); the flights with the
+        # magnitude only join with |f| = k s (group -1: no drag, no intercept)
+        fit_dz = fit_linear_drag and np.percentile(np.abs(va[:, 2]), 90) > 0.2 * min_speed_for_drag
+        n_norm = sum(len(r[0]) for r in norm_rows)
+        cols = [np.concatenate([S, *[r[0] for r in norm_rows]])]
+        if fit_dz:
+            cols.append(np.concatenate([va[:, 2], np.zeros(n_norm)]))
+        yz = np.concatenate([-F[:, 2], *[r[1] for r in norm_rows]])
+        gz = np.concatenate([groups, np.full(n_norm, -1)])
+        sol, icpt, dropped = _ls_with_intercepts(cols, yz, gz, free)
+        k = float(sol[0])
+        d[2] = float(sol[1]) if fit_dz else 0.0
+        for i, c in icpt.items():
+            full_rows[i]["bias"] = full_rows[i]["bias"] + np.array([0.0, 0.0, -c])
+        for i in dropped:
+            full_rows[i]["source"] += "; z not identifiable (thrust without variation): 0"
+            full_rows[i]["known"][2] = False
+        # x, y: f_j = -d_j va_j + b_j
         for j in range(2):
-            if np.percentile(np.abs(va[:, j]), 90) > min_speed_for_drag:
-                d[j] = float(-np.dot(va[:, j], fx[:, j]) / np.dot(va[:, j], va[:, j]))
+            cols = []
+            fit_dj = fit_linear_drag and np.percentile(np.abs(va[:, j]), 90) > min_speed_for_drag
+            if fit_dj:
+                cols.append(-va[:, j])
+            sol, icpt, dropped = _ls_with_intercepts(cols, F[:, j], groups, free)
+            d[j] = float(sol[0]) if fit_dj else 0.0
+            for i, c in icpt.items():
+                e = np.zeros(3)
+                e[j] = c
+                full_rows[i]["bias"] = full_rows[i]["bias"] + e
+            for i in dropped:
+                full_rows[i]["source"] += f"; {'xy'[j]} not identifiable (speed of one sign): 0"
+                full_rows[i]["known"][j] = False
+        for r in full_rows:
+            # the flight's own k: its z residual with the shared d_z and its own bias
+            y = -(r["f"][:, 2] - (r["bias"][2] if r["free"] else 0.0)) - d[2] * r["va"][:, 2]
+            per_flight.append(float(np.dot(r["s"], y) / np.dot(r["s"], r["s"])))
+    else:
+        Sn = np.concatenate([r[0] for r in norm_rows])
+        Yn = np.concatenate([r[1] for r in norm_rows])
+        k = float(np.dot(Sn, Yn) / np.dot(Sn, Sn))
+    per_flight += [float(np.dot(a, b) / np.dot(a, a)) for a, b in norm_rows]
     model.thrust_coefficient = k
     model.per_flight_thrust_coefficient = per_flight
     model.thrust_coefficient_std = float(np.std(per_flight, ddof=1)) if len(per_flight) > 1 else float("nan")
     model.linear_drag = (d[0], d[1], d[2])
+    with_bias = [r for r in full_rows if not r["source"].startswith("none")]
+    model.per_flight_accel_bias = [[float(x) for x in r["bias"]] for r in with_bias]
+    model.accel_bias_source = [f"{r['name']}: {r['source']}" for r in with_bias]
+    if with_bias:
+        # mean and spread per axis over the flights where that axis was identified
+        B = np.where(np.array([r["known"] for r in with_bias]), np.array(model.per_flight_accel_bias), np.nan)
+        n = np.sum(np.isfinite(B), axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            model.accel_bias = tuple(
+                float(x) if np.isfinite(x) else 0.0 for x in np.nanmean(np.where(n > 0, B, 0.0), 0)
+            )
+            if len(B) > 1:
+                model.accel_bias_std = tuple(
+                    float(np.nanstd(B[:, j], ddof=1)) if n[j] > 1 else float("nan") for j in range(3)
+                )
+        at_rest = [r for r in with_bias if not r["free"]]
+        if len(at_rest) >= 3:
+            # between-flight spread by the method of moments: observed variance less the mean
+            # squared standard error of the at-rest values (0 when the flights agree within it)
+            Br = np.array([r["bias"] for r in at_rest])
+            se2 = np.nanmean(np.array([r["se"] for r in at_rest]) ** 2, axis=0)
+            tau2 = np.maximum(Br.var(axis=0, ddof=1) - se2, 0.0)
+            model.accel_bias_between = tuple(float(x) for x in np.sqrt(tau2))
     model.motor_share = tuple(float(x) for x in np.mean(shares, axis=0))
     return model
 
@@ -616,7 +930,7 @@ def residual_force_crosscheck(flight: Flight, model: NominalModel) -> dict[str, 
     if not _has(flight, "setpoint.residual_force") or _needs_force(flight) is not None:
         return None
     t, fm, _ = measured_specific_force(flight)
-    fp = predicted_specific_force(flight, model, t)
+    fp = predicted_specific_force(flight, model, t) + accel_bias_of(flight, model)
     q = attitude(flight, t)
     ours = rotate_to_inertial(q, fm - fp)
     sp = flight["setpoint"]

@@ -9,7 +9,11 @@ arrays, in order) to the erroneous chunk and may keep state between chunks (a fi
 applying it chunk by chunk and to the whole stream at once give the same numbers. The effect is
 off by default and switched like every sensor effect (``aio generate --effects +imu_scale_bias``,
 :meth:`sim.sensors.suite.SensorSuiteParams.with_effect`); its parameters are
-``SensorSuiteParams.errors`` (``(name, params)`` pairs; defaults when absent).
+``SensorSuiteParams.errors`` (``(name, params)`` pairs; defaults when absent), set from a flight's
+configuration like those of the kernel's extension effects: a table named after the error in the
+vehicle (``VehicleParams.extra_effects``; ``--config`` ``[vehicle.imu_scale_bias]``
+``accel_bias = [0.1, 0.0, 0.0]``), which :func:`sim.episode.configure_sensors` hands to the suite
+(and the flight's metadata ``effects.<name>.params`` records).
 
 The suite applies the enabled errors of a sensor, in name order, to that sensor's stream after its
 model produced it (:func:`sim.sensors.suite.simulate_sensors` and

@@ -1,0 +1,307 @@
+"""The gap diagnosis (``eval.gap.diagnose``, what ``aio gap`` runs) on the shared real logs: the
+must-shows of issue 17, printed as they come out.
+
+    python bench/gap_real.py [--out DIR] [--boot N] [--only crazypad,neuralfly,neuromhe]
+
+* **CrazyPAD**: reference ``normal_flight``; diagnosed ``cut_propeller_M3_1mm`` and ``_2mm``, each
+  separately (default split: held-out = every second flight by path). Printed: the calibration,
+  the top cells, the claimed effects (effect, rotor label, parameters, held-out explained,
+  confidence), the fitted ``rotor_thrust_loss`` of every rotor tried (claimed or not), the shrink
+  on the held-out flights, why the best fit is not claimed (the attribution's thresholds against
+  its z, held-out explained and share of the gap), the held-out shrink the rotor-m3 fit would give
+  if it were taken (a diagnostic, not a claim), and a model-free cross-check: the thrust loss
+  implied by the damaged motor's share (at hover the controller keeps the thrusts balanced,
+  ``(1 - f) u_k^2 = u_k0^2`` with ``u_k0`` the command the sound rotor would need, so
+  ``f = 1 - (s_k0 / s_k)^2`` with the shares normalised by the other rotors'; tip cuts of 1 and
+  2 mm on a 23.5 mm blade are ~0.06 and ~0.13 by the blade-element estimate of
+  :mod:`sim.effects.rotor_damage`).
+* **Neural-Fly**: reference the ``nowind`` flights; diagnosed ``35wind`` (4.2 m/s, fit split) and
+  ``70wind`` (8.5 m/s, held out); the wind effect, its fitted parameters, and the share of the
+  log's own residual force ``fa`` (``setpoint.residual_force``, N NED, over the preset's mass)
+  that the claimed effects' force explains on the held-out flights:
+  ``1 - sum |fa/m - d|^2 / sum |fa/m|^2`` (``d`` the claims' specific-force delta rotated to NED).
+* **NeuroMHE**: reference the plain folders; diagnosed the ``_downwash`` ones (no motor stream in
+  these exports: no nominal force model, so the channels are the accelerometer against the
+  kinematics and the gyro); the claims, and the departure spans against the authors' downwash
+  window (:data:`bench.gap_localise.AUTHORS_DOWNWASH_S`).
+
+Reports (``report.html``, ``report.md``, ``summary.json`` per case) go to ``--out`` (default
+``/tmp/gap_real``). The real logs are read from ``$AIO_REAL_DATA`` or ``../shared/data/real``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.gap_localise import AUTHORS_DOWNWASH_S  # noqa: E402
+from eval.gap.diagnose import diagnose, read_paths  # noqa: E402
+from eval.gap.report import write_report  # noqa: E402
+from flightlog.frames import rotate_to_inertial  # noqa: E402
+
+ROOT = Path(os.environ.get("AIO_REAL_DATA", Path(__file__).resolve().parents[2] / "shared" / "data" / "real"))
+
+
+def _short(name: str) -> str:
+    return name.split("real/")[-1]
+
+
+def _print_calibration(d) -> None:
+    cal = d.calibration
+    print(f"  calibration ({cal.method}):")
+    for k, p in cal.params.items():
+        ci = p.get("ci")
+        ci_s = f" [{ci[0]:.4g}, {ci[1]:.4g}]" if ci else ""
+        std = p.get("std")
+        std_s = "-" if std is None else f"{std:.3g}"
+        print(f"    {k:22s} {p['value']:.4g} {p['unit']}  (bootstrap std {std_s}{ci_s})")
+    for k, v in cal.not_fitted.items():
+        print(f"    not fitted {k}: {v}")
+
+
+def _print_common(d, top: int = 5) -> None:
+    loc = d.localisation
+    if loc is not None:
+        print(f"  localisation: {len(loc.cells)} cells, {len(loc.claimed())} above {loc.threshold:g}")
+        for c in loc.cells[:top]:
+            print(f"    {c.score:+7.1f} {c.channel:20s} {c.phase:8s} {c.regime:16s} {c.band}")
+    at = d.attribution
+    if at is None:
+        print("  attribution: " + "; ".join(n for n in d.notes if "attribution" in n))
+    else:
+        if at.skipped:
+            print("  candidates not tried: " + "; ".join(f"{k} ({v})" for k, v in at.skipped.items()))
+        print(f"  attribution channels: {', '.join(at.channels) or '-'}")
+        for c in at.claims:
+            ps = ", ".join(
+                f"{k} = {v:.4g}"
+                + (f" [{c.param_ci[k][0]:.3g}, {c.param_ci[k][1]:.3g}]" if k in c.param_ci else "")
+                for k, v in c.params.items()
+            )
+            print(
+                f"  CLAIM {c.effect} rotor {c.rotor}: {ps}; held-out explained {c.heldout_explained:.3f}, "
+                f"confidence {c.confidence:.2f}, decided by {', '.join(c.decided_by) or '-'}, "
+                f"runner-up {c.runner_up}"
+            )
+        if not at.claims:
+            print("  nothing claimed")
+        print(f"  unexplained: {at.unexplained}")
+    sh = d.shrink
+    print(f"  shrink ({sh.get('metric')}):")
+    print(f"    before {sh.get('before')}, after {sh.get('after')}, ratio {sh.get('ratio')}")
+
+
+def _share_implied_loss(d, label: str) -> list[float]:
+    """Thrust loss implied by the share of the motor labelled ``label`` (module docstring)."""
+    model = d.calibration.model
+    if model is None or d.rotors is None:
+        return []
+    from eval.gap.rotors import log_labels
+
+    out = []
+    for r in d.fit + d.heldout:
+        labels = log_labels(r.flight)[0]
+        if label not in labels:
+            continue
+        k = labels.index(label)
+        sh = []
+        for i in range(len(labels)):
+            c = r.channels.get(f"motor_share_m{i + 1}")
+            if c is None:
+                break
+            sh.append(float(np.mean(c.measured[c.valid])))
+        if len(sh) != len(labels):
+            continue
+        ratio = np.asarray(sh) / np.asarray(model.motor_share)
+        rel = ratio[k] / np.mean(np.delete(ratio, k))
+        out.append(float(1.0 - 1.0 / rel**2))
+    return out
+
+
+def _print_refusal(d, rows) -> None:
+    """Why the best rotor_thrust_loss fit is not claimed (the attribution's thresholds), and the
+    held-out shrink the fit of rotor m3 would give if it were taken (a diagnostic, not a claim)."""
+    at = d.attribution
+    th = at.thresholds
+    best = max(rows, key=lambda t: t["heldout_explained"])
+    if not any(c.effect == "rotor_thrust_loss" for c in at.claims):
+        fails = []
+        if best["z"] < th["z_min"]:
+            fails.append(f"z {best['z']:.2f} < {th['z_min']:g}")
+        if best["heldout_explained"] < th["min_explained"]:
+            fails.append(f"held-out explained {best['heldout_explained']:.3f} < {th['min_explained']:g}")
+        if best["heldout_share"] < th["min_share"]:
+            fails.append(f"share of the gap {best['heldout_share']:.3f} < {th['min_share']:g}")
+        print(f"  not claimed (best rotor {best['rotor']}): " + ("; ".join(fails) or "-"))
+    m3 = next((t for t in rows if t.get("rotor") == "m3"), None)
+    if m3 is None or not d.heldout:
+        return
+    from eval.gap.attribute import Claim, shrink, subtract
+
+    cl = Claim(
+        "rotor_thrust_loss", dict(m3["params"]), "m3", m3["rotor_index"], m3["heldout_explained"],
+        float("nan"), {}, [], None,
+    )  # fmt: skip
+    after = subtract(d.heldout, [cl], d.calibration.model)
+    for metric in ("excess_rms", "rms"):
+        sh = shrink(d.heldout, after, channels=list(at.channels), reference=d.references, metric=metric)
+        print(
+            f"  held-out shrink with the m3 fit taken (not claimed), {metric}: before {sh['before']:.3f}, "
+            f"after {sh['after']:.3f}, ratio {sh['ratio']:.3f}"
+        )
+
+
+def crazypad(out: Path, boot: int) -> None:
+    root = ROOT / "crazypad"
+    refs, _ = read_paths([root / "normal_flight"], "--reference")
+    for cut in ("1mm", "2mm"):
+        t0 = time.time()
+        diag_f, _ = read_paths([root / f"cut_propeller_M3_{cut}"])
+        d = diagnose(
+            [root / f"cut_propeller_M3_{cut}"],
+            [root / "normal_flight"],
+            "crazyflie",
+            flights=(diag_f, refs),
+            n_boot=boot,
+            attribution_boot=boot,
+        )
+        print(f"CrazyPAD cut {cut} (reference normal_flight, {len(refs)} flights)")
+        print(f"  split: {d.split.note}; excluded {len(d.split.excluded)} (no motor columns)")
+        if d.rotors is not None:
+            print(f"  rotor labels (sim index -> log): {d.rotors.labels}")
+        if cut == "1mm":
+            _print_calibration(d)
+        _print_common(d)
+        at = d.attribution
+        if at is not None:
+            rows = [t for t in at.tried if t.get("effect") == "rotor_thrust_loss" and t.get("step") == 1]
+            for t in rows:
+                print(
+                    f"    tried rotor_thrust_loss rotor {t.get('rotor')}: thrust_loss "
+                    f"{t['params']['thrust_loss']:.3f}, fit explained {t['fit_explained']:.3f}, "
+                    f"held-out explained {t['heldout_explained']:.3f}, share of the gap "
+                    f"{t['heldout_share']:.3f}, z {t['z']:.2f}"
+                )
+            if not rows:
+                why = at.skipped.get("rotor_thrust_loss", "not in the candidate library")
+                print(f"    rotor_thrust_loss not fitted: {why}")
+            else:
+                _print_refusal(d, rows)
+        implied = _share_implied_loss(d, "m3")
+        if implied:
+            print(
+                "  cross-check, thrust loss implied by the m3 share (hover trim): "
+                f"median {np.median(implied):.3f} "
+                f"(per flight {np.round(implied, 3).tolist()})"
+            )
+        write_report(d, out / f"crazypad_{cut}")
+        print(f"  ({time.time() - t0:.0f} s; report {out / f'crazypad_{cut}'})\n")
+
+
+def _fa_explained(d) -> float | None:
+    at = d.attribution
+    model = d.calibration.model
+    if at is None or not at.claims or model is None:
+        return None
+    from eval.gap.attribute import subtract
+    from eval.gap.replay import attitude
+
+    after = subtract(d.heldout, at.claims, model)
+    num = den = 0.0
+    for rb, ra in zip(d.heldout, after, strict=True):
+        f = rb.flight
+        if "setpoint" not in f or "residual_force" not in f["setpoint"].fields:
+            continue
+        ch = [rb.channels.get(f"specific_force_{a}") for a in "xyz"]
+        ca = [ra.channels.get(f"specific_force_{a}") for a in "xyz"]
+        if any(c is None for c in ch + ca):
+            continue
+        t = ch[0].t
+        delta_b = np.stack([ch[i].residual - ca[i].residual for i in range(3)], 1)
+        d_ned = rotate_to_inertial(attitude(f, t), delta_b)
+        sp = f["setpoint"]
+        raw = np.asarray(sp.fields["residual_force"], float)
+        fa = np.stack([np.interp(t, sp.t, raw[:, i]) for i in range(3)], 1)
+        fa = fa / (model.mass or 1.0)
+        valid = ch[0].valid
+        num += float(np.sum((fa[valid] - d_ned[valid]) ** 2))
+        den += float(np.sum(fa[valid] ** 2))
+    return 1.0 - num / den if den > 0 else None
+
+
+def neuralfly(out: Path, boot: int) -> None:
+    t0 = time.time()
+    root = ROOT / "neural-fly"
+    refs, _ = read_paths(sorted(root.glob("*_nowind.csv")), "--reference")
+    diag_f, _ = read_paths(sorted(root.glob("*_35wind.csv")) + sorted(root.glob("*_70wind.csv")))
+    d = diagnose(
+        [], [], "neural-fly", flights=(diag_f, refs), heldout=["_70wind"], n_boot=boot, attribution_boot=boot
+    )
+    print("Neural-Fly (reference nowind; fit 35wind = 4.2 m/s; held out 70wind = 8.5 m/s)")
+    _print_calibration(d)
+    _print_common(d)
+    fa = _fa_explained(d)
+    print(
+        "  share of the log's residual force fa explained on the held-out flights: "
+        + (f"{fa:.3f}" if fa is not None else "- (no claim with a force delta)")
+    )
+    write_report(d, out / "neuralfly")
+    print(f"  ({time.time() - t0:.0f} s; report {out / 'neuralfly'})\n")
+
+
+def neuromhe(out: Path, boot: int) -> None:
+    t0 = time.time()
+    root = ROOT / "neuromhe-px4"
+    dirs = sorted(p for p in root.iterdir() if p.is_dir())
+    refs, _ = read_paths([p for p in dirs if not p.name.endswith("_downwash")], "--reference")
+    dw, _ = read_paths([p for p in dirs if p.name.endswith("_downwash")])
+    d = diagnose([], [], "neuromhe", flights=(dw, refs), n_boot=boot, attribution_boot=boot)
+    print(f"NeuroMHE ({len(refs)} plain flights as reference, {len(dw)} downwash flights)")
+    _print_calibration(d)
+    _print_common(d)
+    loc = d.localisation
+    for r in d.fit + d.heldout:
+        folder = r.name.rstrip("/").split("/")[-1]
+        win = AUTHORS_DOWNWASH_S.get(folder)
+        t0f = r.flight.t_start
+        mine = [s for s in (loc.spans if loc else []) if s.flight == r.name]
+        spans = sorted(mine, key=lambda s: -s.peak)[:5]
+        print(
+            f"  {folder}: authors' downwash window "
+            + (f"{win[0]:.1f}-{win[1]:.1f} s" if win else "not given")
+            + f"; {len(spans)} strongest spans:"
+        )
+        for s in spans:
+            a, b = s.t_start - t0f, s.t_end - t0f
+            extra = ""
+            if win:
+                inter = max(0.0, min(b, win[1]) - max(a, win[0]))
+                share_in, cover = inter / (b - a), inter / (win[1] - win[0])
+                extra = f", {share_in:.0%} inside the window, covers {cover:.0%} of it"
+            print(f"    {s.channel:16s} {s.band:5s} {a:6.1f}-{b:6.1f} s (peak {s.peak:.0f}{extra})")
+    write_report(d, out / "neuromhe")
+    print(f"  ({time.time() - t0:.0f} s; report {out / 'neuromhe'})\n")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", default="/tmp/gap_real")
+    ap.add_argument("--boot", type=int, default=30, help="bootstrap resamples (calibration, attribution)")
+    ap.add_argument("--only", default="crazypad,neuralfly,neuromhe")
+    a = ap.parse_args()
+    if not ROOT.is_dir():
+        raise SystemExit(f"real logs not found at {ROOT}")
+    out = Path(a.out)
+    for name in a.only.split(","):
+        {"crazypad": crazypad, "neuralfly": neuralfly, "neuromhe": neuromhe}[name.strip()](out, a.boot)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,59 @@
+"""Shared pieces of the rigid-body candidates (``rotor_thrust_loss``, ``com_offset``,
+``added_mass``, ``rotor_imbalance``): the nominal rotor thrusts along a log and the moment of a
+per-rotor force change, with the moment channels' geometry (:mod:`eval.gap.channels_rot`)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from flightlog import Flight
+
+from ..channels_rot import MOMENT_CHANNELS, rotor_geometry, rotor_thrusts, savgol
+from ..channels_rot import _needs as _needs_moment
+from ..phases import segment_phases
+from ..replay import _needs_force
+
+__all__ = ["airborne", "geometry", "needs_force_and_moment", "thrusts", "zero_floor"]
+
+
+def geometry(model: Any):
+    return rotor_geometry(model.vehicle if model is not None else None)
+
+
+def airborne(flight: Flight, t: np.ndarray) -> np.ndarray:
+    return segment_phases(flight, t).labels != "floor"
+
+
+def thrusts(flight: Flight, model: Any, t: np.ndarray) -> np.ndarray:
+    """Nominal rotor thrusts (n, 4) N from the log's inputs (:func:`eval.gap.channels_rot.rotor_thrusts`)."""
+    return rotor_thrusts(flight, model, t)
+
+
+def zero_floor(flight: Flight, t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``x`` with the floor samples zeroed (the floor carries the vehicle there)."""
+    a = airborne(flight, t)
+    return np.where(a.reshape((-1,) + (1,) * (np.ndim(x) - 1)), x, 0.0)
+
+
+def moment_channels(m: np.ndarray) -> dict[str, np.ndarray]:
+    return {name: m[:, i] for i, name in enumerate(MOMENT_CHANNELS)}
+
+
+def smooth_moment(t: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """The moment channels' Savitzky-Golay smoothing applied to a moment change (both sides of the
+    channel are smoothed so; :mod:`eval.gap.channels_rot`)."""
+    return savgol(t, m)
+
+
+def needs_force_and_moment(flight: Flight) -> str | None:
+    return _needs_force(flight) or _needs_moment(flight)
+
+
+def needs_moment(flight: Flight) -> str | None:
+    return _needs_moment(flight)
+
+
+def needs_force(flight: Flight) -> str | None:
+    return _needs_force(flight)

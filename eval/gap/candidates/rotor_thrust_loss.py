@@ -1,0 +1,286 @@
+r"""Candidate ``rotor_thrust_loss``: one rotor gives a fraction ``1 - f`` of its nominal thrust
+(a cut, chipped or worn propeller; the simulator's :mod:`sim.effects.rotor_damage`).
+
+Parameter (per rotor, fitted once per rotor): ``thrust_loss`` ``f`` (1). The torque loss is the
+simulator effect's default ``f_Q = 4/3 f`` (blade-element ratio of a tip cut,
+:class:`sim.effects.rotor_damage.RotorThrustLossParams`; its cap at 0.95 lies beyond the fit's
+bounds, 4/3 of 0.6 being 0.8, so the signature is linear in ``f`` over the whole range).
+
+Rotor ``k`` is the simulator's index; the log's ``esc`` column that drives it is
+:func:`eval.gap.channels_rot.rotor_columns` (:func:`eval.gap.rotors.rotor_map`), and the diagnosis
+names it by the log's label of that column (``m3`` for a Crazyflie's ``motor.m3``, simulator rotor
+1, rear-left).
+
+Signature A: force and moments (logs with a full attitude and a body rate)
+--------------------------------------------------------------------------
+At the logged inputs ``u_k`` (the nominal rotor thrusts ``T_k = m k_T r_ge u_k^2`` of
+:func:`eval.gap.channels_rot.rotor_thrusts`, simulator rotor order) rotor ``k`` gives ``-f T_k``
+less thrust and ``-f_Q kappa T_k`` less torque, so the measured quantities change by
+
+* ``specific_force_z`` (FRD, m/s^2): ``+f T_k / m`` (less upward force; ``T_k / m = k_T r_ge
+  u_k^2`` exactly as the force model's);
+* ``moment_x/y`` (N m): ``-f (-T_k r_k,y, T_k r_k,x)``; ``moment_z``: ``-f_Q s_k kappa T_k``
+  (the moment channels' geometry, signs and smoothing, :mod:`eval.gap.channels_rot`).
+
+Signature B: thrust magnitude and motor shares (logs without a full attitude: CrazyPAD)
+---------------------------------------------------------------------------------------
+CrazyPAD's Crazyflie logs carry the motor commands and the onboard estimate's acceleration, but
+only roll and yaw of the attitude and no gyro: neither the body-frame force nor the moments can be
+formed. Two channels remain (:mod:`eval.gap.replay`):
+
+* ``specific_force_norm`` (m/s^2): ``|f|`` against ``k_T r_ge sum_i u_i^2``. Rotor ``k`` gives
+  ``(1 - f) T_k``, so the measured norm is lower by ``f T_k / m = f k_T r_ge u_k^2``:
+  ``delta = -f k_T r_ge u_k^2`` (exact, linear in ``f``; the in-plane forces are second order in
+  hover and left out, as in the channel).
+* ``trim_share_m<j>`` (1; :mod:`eval.gap.channels_rot`: ``motor_share_m<j>``'s measurement and
+  nominal, replayed only where the moment channels cannot be): ``s_j = u_j / sum_i u_i`` (the
+  channel's input: ``esc.command``, else ``esc.rpm``, else ``esc.pwm``; ``j`` the log's column)
+  against the nominal share. The attitude and yaw loops' integrators
+  trim the inputs until the net force and the three moments are what the flight needs; with the
+  weak rotor the same net load needs other inputs. Quasi-static trim, ``T_i = c u_i^2`` (``c`` the
+  common coefficient of sound rotors): with ``A`` the 4 x 4 map from the rotor thrusts to the net
+  load (rows: total thrust ``sum T_i``; roll ``-sum T_i r_i,y``; pitch ``sum T_i r_i,x``; yaw
+  ``sum s_i kappa_i T_i``), the damaged vehicle flies ``A_f T = b`` and the sound one, for the
+  same load, ``A_0 T^0 = b``. ``A_f`` differs from ``A_0`` only in the yaw entry of rotor ``k``:
+  its torque per thrust is ``kappa (1 - f_Q) / (1 - f)``. With the logged inputs ``u`` (the
+  damaged vehicle's) ``T_i = c u_i^2`` for ``i != k``, ``T_k = (1 - f) c u_k^2``, and
+
+      T^0 = T + A_0^-1 (A_f - A_0) T = T + w s_k kappa (f - f_Q) c u_k^2,   w = A_0^-1 e_yaw,
+
+  so ``T^0_i = c u_i^2 (1 - f b_i)`` exactly, with
+
+      b_i = delta_ik + (f_Q / f - 1) kappa s_k w_i u_k^2 / u_i^2.
+
+  For a symmetric X quad ``kappa w_i = s_i / 4``: ``b_k = 1 + 1/12``, the rotor of the same spin
+  (its diagonal partner) ``+1/12 u_k^2 / u_i^2``, the two of the other spin ``-1/12 u_k^2 / u_i^2``:
+  the cut rotor loses more torque than thrust (``f_Q = 4/3 f``), and the yaw loop moves ``f/12``
+  of its thrust onto the rotors of its own spin. The yaw balance matters: it splits the other
+  three shares into the partner's (``-0.021 f``) and the opposite pair's (``-0.042 f`` each), where
+  a thrust balance alone would give ``-0.031 f`` to each (equal shares). The sound vehicle's
+  inputs are ``u^0_i = u_i sqrt(1 - f b_i)``; to first order in ``f``
+  ``u^0_i = u_i (1 - f b_i / 2)`` and the shares ``s^0_i = u^0_i / sum u^0``, so the measured
+  share changes by
+
+      delta s_i = s_i - s^0_i = f s_i (b_i - sum_j s_j b_j) / 2,
+
+  evaluated at the logged shares ``s_i`` and inputs: ``+0.104 f`` on the cut rotor at equal
+  shares. The first-order expansion under-states the exact change by ``f/3`` of it or less at equal
+  shares (``1 - sqrt(1 - f)`` against ``f / 2`` and the normalisation): 2.7 % at ``f = 0.07``, 6 %
+  at 0.15 (the fit's ``f`` is high by as much); it keeps the signature linear, so the attribution
+  fits ``f`` in one solve. ``A_0`` is the preset's geometry (``rotor_positions_frd``,
+  ``rotor_spin``, ``kappa`` of :class:`eval.gap.channels_rot.RotorGeometry`). The quadratic law
+  ``T ~ u^2`` is the nominal model's (:mod:`eval.gap.replay`); for a motor whose thrust follows its
+  command with a lower power the same thrust loss moves the share further, and ``f`` would be
+  over-stated. Airborne samples only (the channel's valid samples).
+
+Which signature a flight gets: A where the flight supports the force and moment channels
+(:func:`_rigid.needs_force_and_moment`), plus the norm change ``-phi_T T_k / m`` (the norm channel
+is replayed on every flight with a measured force); else B (the motors and a measured ``|f|``).
+The trim shares are replayed only where the moment channels are not: where both could be, the
+moments carry the trim already (the predicted moment of the trimmed inputs against the measured
+one), and the other rigid-body candidates (``com_offset``, ``added_mass``) are compared on the same
+channels.
+
+Per input, not per rotor speed
+------------------------------
+The simulator's effect scales the thrust and torque at the rotor's *speed*. Where the log's input
+is a command (``esc.command``, ``esc.pwm``), the lighter-loaded motor speeds up at the same
+command (the DC-motor balance of :mod:`sim.effects.motor`, ``esc_mapping``): at a fixed command
+``d ln Omega / d ln k_q = -sigma``, ``sigma = k_q Omega / (2 k_q Omega + k_t k_e / R)``
+(:func:`speed_sensitivity`, the preset's motor and rotor), so per command the rotor loses
+``phi_T = f - 2 sigma f_Q`` of its thrust and ``phi_Q = f_Q (1 - 2 sigma)`` of its torque
+(first order, :func:`per_command_losses`); ``phi_Q - phi_T = f_Q - f`` whatever the motor. Every
+delta above uses ``phi_T``, ``phi_Q`` (``f``, ``f_Q`` when the input is ``esc.rpm``, or with
+``esc_mapping`` off in a simulated flight). The paper's vehicle has ``sigma`` ~0.035 at hover
+(``phi_T`` = 0.91 f); the Crazyflie preset's coreless motor (1.53 ohm, a guess of the preset)
+~0.39, so that per command a tip cut loses almost no thrust (``phi_T`` ~ -0.05 f) and its
+signature is the yaw trim (``phi_Q - phi_T = f / 3``) alone.
+
+Zero on the floor. The in-plane forces and the inflow of the damaged rotor are left as the nominal
+ones (second order, as in the simulator).
+
+Told apart from ``com_offset`` (whose hover moment can mimic the roll/pitch part) by
+``specific_force_z`` and ``moment_z``, which a CoM offset leaves unchanged; from ``added_mass``
+by the moments. On signature B the rotor is told by the share pattern (the cut rotor up, its
+diagonal partner down by half as much as the other two).
+
+``sim_config``: ``{"effects": "+rotor_thrust_loss", "vehicle": {"rotor_thrust_loss":
+{"thrust_loss": [..4..]}}}`` (the ``--config`` path of ``aio generate``: ``[vehicle]`` overrides
+with a table named after the effect, :mod:`sim.effects.extension`); the torque loss is left to the
+effect's default (4/3 of the thrust loss), the same rule as the delta.
+
+Ranges: fit ``0 .. 0.6``; selftest ``0.05 .. 0.3`` (CrazyPAD's 1-2 mm cuts of a 23.5 mm blade are
+~0.06-0.13 by the blade-element estimate of the effect's docstring).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from flightlog import Flight
+
+from .. import channels_rot as cr
+from ..phases import motor_input
+from ..replay import _needs_norm
+from . import _rigid
+from .base import Candidate, ParamSpec, register_candidate
+
+__all__ = ["CANDIDATE", "share_coefficients", "share_delta", "signature", "torque_loss_of"]
+
+FORCE_CHANNELS = ("specific_force_z", "moment_x", "moment_y", "moment_z")
+SHARE_CHANNELS = cr.TRIM_CHANNELS  # trim_share_m1..4: the motor shares where no moment channel is
+NORM_CHANNELS = ("specific_force_norm", *SHARE_CHANNELS)
+CHANNELS = FORCE_CHANNELS + NORM_CHANNELS
+#: the torque loss per thrust loss (the simulator effect's default rule, below its cap)
+TORQUE_RATIO = 4.0 / 3.0
+
+
+def torque_loss_of(thrust_loss: float) -> float:
+    """The simulator effect's default torque loss for a thrust loss (4/3, capped at 0.95)."""
+    from sim.effects.rotor_damage import RotorThrustLossParams
+
+    f = float(np.clip(thrust_loss, 0.0, 0.99))
+    return RotorThrustLossParams(thrust_loss=(f, 0.0, 0.0, 0.0)).torque_loss[0]
+
+
+def signature(flight: Flight) -> str | None:
+    """``"force"`` (signature A), ``"norm"`` (signature B) or None (neither: module docstring)."""
+    if _rigid.needs_force_and_moment(flight) is None:
+        return "force"
+    if _needs_norm(flight) is None and motor_input(flight) is not None:
+        if motor_input(flight)[2].shape[1] == 4:
+            return "norm"
+    return None
+
+
+def _needs(flight: Flight) -> str | None:
+    if signature(flight) is not None:
+        return None
+    a = _rigid.needs_force_and_moment(flight)
+    b = _needs_norm(flight) or "the share signature needs four motors"
+    return f"{a}; and for the thrust-norm/motor-share signature: {b}"
+
+
+def _esc_mapping_on(flight: Flight) -> bool:
+    """Whether the flight's motor speed follows the DC-motor balance (the simulator's
+    ``esc_mapping`` effect): a simulated flight's metadata says; a real motor always does."""
+    eff = flight.metadata.get("effects") if isinstance(flight.metadata, dict) else None
+    if isinstance(eff, dict) and "esc_mapping" in eff:
+        e = eff["esc_mapping"]
+        return bool(e.get("on", True) if isinstance(e, dict) else e)
+    return True
+
+
+def speed_sensitivity(flight: Flight, model: Any, thrust: np.ndarray) -> np.ndarray:
+    """``sigma = -d ln Omega / d ln k_q`` at a fixed command (module docstring, "per command") for
+    rotors giving ``thrust`` (N): ``k_q Omega / (2 k_q Omega + k_t k_e / R)`` from the preset's
+    motor (:mod:`sim.effects.motor`'s steady state ``k_q Omega^2 + (k_t k_e / R) Omega = (k_t / R)
+    (d V - R I_0)``) and rotor (``static_coefficients``: ``Omega = 2 pi sqrt(T / (C_T0 rho D^4))``,
+    ``k_q = C_Q0 rho D^5 / (2 pi)^2``). 0 where the input is the rotor speed itself
+    (``esc.rpm``) or the motor speed is linear in the command (``esc_mapping`` off)."""
+    if model is None or model.input == "esc.rpm" or not _esc_mapping_on(flight):
+        return np.zeros_like(thrust)
+    g = _rigid.geometry(model)
+    v = g.vehicle
+    d = 2.0 * float(v.rotor.radius)
+    rho = float(v.rho)
+    omega = 2.0 * np.pi * np.sqrt(np.maximum(thrust, 0.0) / (g.c_t0 * rho * d**4))
+    kq = g.c_q0 * rho * d**5 / (2.0 * np.pi) ** 2
+    b = v.motor.k_t * v.motor.k_e / v.motor.winding_resistance
+    return kq * omega / (2.0 * kq * omega + b)
+
+
+def per_command_losses(
+    flight: Flight, model: Any, thrust: np.ndarray, f: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(phi_T, phi_Q)``: the thrust and torque lost at the logged *input* by a rotor whose
+    propeller gives ``1 - f`` of the thrust and ``1 - 4/3 f`` of the torque at the same speed;
+    to first order ``phi_T = f - 2 sigma f_Q``, ``phi_Q = f_Q (1 - 2 sigma)``
+    (:func:`speed_sensitivity`: the lighter-loaded motor speeds up)."""
+    sig = speed_sensitivity(flight, model, thrust)
+    fq = TORQUE_RATIO * f
+    return f - 2.0 * sig * fq, fq * (1.0 - 2.0 * sig)
+
+
+def share_coefficients(geometry: cr.RotorGeometry, rotor: int) -> np.ndarray:
+    """``kappa s_k w_i`` (4,), ``w = A_0^-1 e_yaw`` from the preset's geometry: the thrust pattern
+    of a unit yaw moment times rotor ``k``'s torque arm (module docstring, signature B; ``s_i s_k /
+    4`` for a symmetric X quad)."""
+    p, s, kappa = geometry.positions, geometry.spin, geometry.torque_ratio
+    a0 = np.stack([np.ones(4), -p[:, 1], p[:, 0], s * kappa])
+    w = np.linalg.solve(a0, np.array([0.0, 0.0, 0.0, 1.0]))
+    return kappa * s[rotor] * w
+
+
+def share_delta(
+    flight: Flight, model: Any, t: np.ndarray, phi_t: np.ndarray, phi_q: np.ndarray, rotor: int
+) -> dict[str, np.ndarray]:
+    """``delta s_j`` of each ``trim_share_m<j>`` channel (``j`` the log's column, 1-based) on
+    ``t`` for the per-input thrust and torque losses ``phi_t``, ``phi_q`` (arrays on ``t``) of
+    simulator rotor ``rotor`` (module docstring, signature B)."""
+    g = _rigid.geometry(model)
+    _, tm, u_log = motor_input(flight)
+    u_col = np.stack([np.interp(t, tm, u_log[:, j]) for j in range(u_log.shape[1])], axis=1)
+    cols = cr.rotor_columns(flight, g)
+    u = u_col[:, cols]  # simulator rotor order
+    ok = np.all(u > 0, axis=1)
+    us = np.where(ok[:, None], u, 1.0)
+    fb = (phi_q - phi_t)[:, None] * share_coefficients(g, rotor)[None, :] * (us[:, [rotor]] / us) ** 2
+    fb[:, rotor] += phi_t
+    s = us / us.sum(axis=1, keepdims=True)
+    ds = 0.5 * s * (fb - np.sum(s * fb, axis=1, keepdims=True))
+    ds = np.where((ok & _rigid.airborne(flight, t))[:, None], ds, 0.0)
+    return {SHARE_CHANNELS[cols[i]]: ds[:, i] for i in range(4)}
+
+
+def _delta(flight: Flight, model: Any, t: np.ndarray, theta: Mapping[str, float], rotor: int | None):
+    if rotor is None:
+        raise ValueError("rotor_thrust_loss is per rotor: give the rotor index")
+    f = float(theta["thrust_loss"])
+    g = _rigid.geometry(model)
+    tk = _rigid.thrusts(flight, model, t)[:, rotor]
+    mass = model.mass if model.mass else g.mass
+    air = _rigid.airborne(flight, t)
+    phi_t, phi_q = per_command_losses(flight, model, tk, f)
+    if signature(flight) == "force":
+        r = g.positions[rotor]
+        dt_k = phi_t * tk
+        dm = np.stack([dt_k * r[1], -dt_k * r[0], -phi_q * g.spin[rotor] * g.torque_ratio * tk], axis=1)
+        dm = _rigid.smooth_moment(t, dm)
+        out = {
+            "specific_force_z": np.where(air, dt_k / mass, 0.0),
+            "specific_force_norm": np.where(air, -dt_k / mass, 0.0),
+        }
+        out.update(_rigid.moment_channels(np.where(air[:, None], dm, 0.0)))
+        return out
+    out = {"specific_force_norm": np.where(air, -phi_t * tk / mass, 0.0)}
+    out.update(share_delta(flight, model, t, phi_t, phi_q, rotor))
+    return out
+
+
+def _sim_config(theta: Mapping[str, float], rotor: int | None = None) -> dict[str, Any]:
+    if rotor is None:
+        raise ValueError("rotor_thrust_loss is per rotor: give the rotor index")
+    loss = [0.0, 0.0, 0.0, 0.0]
+    loss[int(rotor)] = float(theta["thrust_loss"])
+    return {"effects": "+rotor_thrust_loss", "vehicle": {"rotor_thrust_loss": {"thrust_loss": loss}}}
+
+
+CANDIDATE = register_candidate(
+    Candidate(
+        name="rotor_thrust_loss",
+        params=(ParamSpec("thrust_loss", "1", 0.0, 0.6, selftest=(0.05, 0.3)),),
+        channels=CHANNELS,
+        delta=_delta,
+        sim_config=_sim_config,
+        needs=_needs,
+        per_rotor=True,
+        linear=True,
+        description="one rotor's thrust (and 4/3 of it in torque) lost: force z and moments, "
+        "or the thrust norm and the motor shares where the log has no full attitude",
+        tags=("dynamics", "rotor"),
+    )
+)

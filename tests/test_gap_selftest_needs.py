@@ -1,0 +1,34 @@
+"""The selftest's per-candidate case settings (``eval.gap.selftest.CASE_NEEDS``)."""
+
+from eval.gap import selftest as st
+from eval.gap.candidates import CANDIDATES
+
+
+def _withheld(name):
+    cfg = st.SelftestConfig(candidates=(name,), controls=0, outside=())
+    (case,) = st.make_cases(cfg, CANDIDATES, 4)
+    return cfg, case
+
+
+def test_overhead_downwash_flies_its_own_plan_and_duration():
+    cfg, case = _withheld("overhead_downwash")
+    gen = st.generate_config(cfg, case.config, case.seed, 2)
+    assert gen.plan == "hover" and gen.duration == 60.0
+    # the span drawn lies inside the hover (take-off about 5 s after the start)
+    assert 7.0 < case.theta["t_start"] < case.theta["t_end"] < 5.0 + gen.duration
+    # the reference flights keep the selftest's defaults
+    ref = st.generate_config(cfg, {}, 0, 2)
+    assert ref.plan == cfg.plan and ref.duration == cfg.duration
+
+
+def test_baro_offset_is_held_nominal_and_not_scored():
+    _, case = _withheld("baro_offset_lag")
+    assert case.theta["offset"] == 0.0 and case.drawn == ["time_constant"]
+    assert case.theta["time_constant"] > 0.0
+
+
+def test_other_candidates_draw_every_parameter_with_the_defaults():
+    cfg, case = _withheld("rotor_thrust_loss")
+    assert case.drawn == [p.name for p in CANDIDATES["rotor_thrust_loss"].params]
+    gen = st.generate_config(cfg, case.config, case.seed, 2)
+    assert gen.plan == cfg.plan and gen.duration == cfg.duration
