@@ -439,17 +439,20 @@ def _compute_nominal_terms(flight: Flight, model: Any, t: np.ndarray):
     return ok, arrays, evaluate_effects(arrays, config), vehicle
 
 
-def _nominal_anemometer_flow(flight: Flight, model: Any, t: np.ndarray) -> np.ndarray:
+def anemometer_reading(
+    t: np.ndarray, arrays: dict, terms: dict, vehicle: Any, params: Any = None
+) -> np.ndarray:
+    """The anemometer channels' noise-free reading (m/s, the sensor's mass-flow scale) from the
+    state ``arrays`` and the effect terms of :func:`sim.simulator.evaluate_effects` on the samples
+    ``t``: :func:`sim.sensors.anemometer.true_channel_flow`, times ``rho / rho_standard`` when the
+    sensor reads mass flow. The one place the replay turns flow into a reading (the nominal
+    channel here and the candidates that change the flow)."""
     from sim.sensors.anemometer import anemometer_params_for_vehicle, true_channel_flow
 
-    ok, arrays, terms, vehicle = _nominal_terms(flight, model, t)
-    out = np.full((len(t), vehicle.n_anemometers), np.nan)
-    if not ok.any():
-        return out
-    params = anemometer_params_for_vehicle(vehicle)
+    params = params if params is not None else anemometer_params_for_vehicle(vehicle)
     flow = true_channel_flow(
         {
-            "t": t[ok],
+            "t": t,
             "air_velocity": terms["air_velocity"],
             "angular_velocity": arrays["angular_velocity"],
             "induced_flow": terms["induced_flow"],
@@ -459,7 +462,15 @@ def _nominal_anemometer_flow(flight: Flight, model: Any, t: np.ndarray) -> np.nd
     )
     if params.density:
         flow = flow * (float(vehicle.rho) / params.standard_density_kg_m3)
-    out[ok] = flow
+    return flow
+
+
+def _nominal_anemometer_flow(flight: Flight, model: Any, t: np.ndarray) -> np.ndarray:
+    ok, arrays, terms, vehicle = _nominal_terms(flight, model, t)
+    out = np.full((len(t), vehicle.n_anemometers), np.nan)
+    if not ok.any():
+        return out
+    out[ok] = anemometer_reading(t[ok], arrays, terms, vehicle)
     return out
 
 

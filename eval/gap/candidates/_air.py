@@ -207,7 +207,7 @@ def anemometer_air_change_delta(flight: Flight, model, t: np.ndarray, wind_ned) 
     changes the delta by about three times its RMS more than linearly), so it is evaluated
     exactly for every ``w`` (the per-flight state and the nominal prediction are cached by the
     channel module; the last few winds here). 0 outside the mocap's span."""
-    from ..channels_sensor import _cached, _nominal_terms, _tkey, nominal_anemometer_flow
+    from ..channels_sensor import _cached, _nominal_terms, _tkey, anemometer_reading, nominal_anemometer_flow
 
     t = np.asarray(t, float)
     w = np.asarray(wind_ned, float)
@@ -228,25 +228,13 @@ def anemometer_air_change_delta(flight: Flight, model, t: np.ndarray, wind_ned) 
         return anemometer_params_for_vehicle(vehicle)
 
     prm = _cached(flight, ("air_anem_params", getattr(model, "vehicle", None), *_tkey(t)), params)
-    from sim.sensors.anemometer import true_channel_flow
     from sim.simulator import evaluate_effects
     from sim.vehicle import SimConfig
 
     n_ok = int(ok.sum())
     wind = np.broadcast_to(w if w.ndim == 1 else w[ok], (n_ok, 3)).copy()
     terms = evaluate_effects({**arrays, "wind": wind}, SimConfig(vehicle=vehicle))
-    flow = true_channel_flow(
-        {
-            "t": t[ok],
-            "air_velocity": terms["air_velocity"],
-            "angular_velocity": arrays["angular_velocity"],
-            "induced_flow": terms["induced_flow"],
-            "rotor_speed": arrays["rotor_speed"],
-        },
-        prm,
-    )
-    if prm.density:
-        flow = flow * (float(vehicle.rho) / prm.standard_density_kg_m3)
+    flow = anemometer_reading(t[ok], arrays, terms, vehicle, prm)
     out[ok] = flow - nominal_anemometer_flow(flight, model, t)[ok]
     if len(_FLOW_CACHE) >= _FLOW_CACHE_SIZE:
         _FLOW_CACHE.pop(next(iter(_FLOW_CACHE)))

@@ -58,6 +58,7 @@ from ..channels_sensor import (
     _first_floor,
     _nominal_terms,
     _tkey,
+    anemometer_reading,
     baro_pressure_errors,
     baro_reference,
     baro_site_height,
@@ -94,7 +95,6 @@ def _terms_at(flight: Flight, model, t: np.ndarray, strength: float):
     at ``strength``, along the same state as the channel's nominal prediction."""
 
     def compute():
-        from sim.sensors.anemometer import anemometer_params_for_vehicle, true_channel_flow
         from sim.simulator import evaluate_effects
         from sim.vehicle import SimConfig
 
@@ -103,19 +103,7 @@ def _terms_at(flight: Flight, model, t: np.ndarray, strength: float):
             return ok, np.zeros((0, N_ANEMOMETER_CHANNELS)), np.zeros(0)
         veh = _vehicle_at(vehicle, strength)
         terms = evaluate_effects(arrays, SimConfig(vehicle=veh).with_effects(ground_flow=True))
-        params = anemometer_params_for_vehicle(veh)
-        flow = true_channel_flow(
-            {
-                "t": t[ok],
-                "air_velocity": terms["air_velocity"],
-                "angular_velocity": arrays["angular_velocity"],
-                "induced_flow": terms["induced_flow"],
-                "rotor_speed": arrays["rotor_speed"],
-            },
-            params,
-        )
-        if params.density:
-            flow = flow * (float(veh.rho) / params.standard_density_kg_m3)
+        flow = anemometer_reading(t[ok], arrays, terms, veh)
         return ok, flow, np.asarray(terms["baro_pressure_disturbance"], float)
 
     key = ("ground_flow_terms", getattr(model, "vehicle", None), float(strength), *_tkey(t))
