@@ -44,11 +44,9 @@ not fed back into its own reference.
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from typing import Any
 
 import numpy as np
-from scipy import signal as sps
 
 from flightlog import Flight
 from flightlog.frames import rotate_to_inertial
@@ -59,7 +57,7 @@ from flightlog.pressure_altitude import (
     pressure_from_altitude,
 )
 
-from .replay import Channel, _continuous, _has, phases_of, register_channel
+from .replay import Channel, FlightMemo, _continuous, _derivative, _has, _tkey, phases_of, register_channel
 
 __all__ = [
     "ANEMOMETER_CHANNELS",
@@ -80,37 +78,8 @@ ANEMOMETER_CHANNELS = tuple(f"anemometer_flow_{j}" for j in range(N_ANEMOMETER_C
 DERIVATIVE_WINDOW_S = 0.1
 
 # a few results per flight (the flight held so that its id is not reused while cached)
-_CACHE: OrderedDict = OrderedDict()
-_CACHE_SIZE = 32
-
-
-def _cached(flight: Flight, key: tuple, compute, model: Any = None):
-    """``compute()`` remembered for ``flight`` (and ``model`` when the value depends on more of it
-    than its preset name, which then goes into ``key``; both held by the entry and compared by
-    identity) under ``key``."""
-    k = (id(flight), id(model), *key)
-    hit = _CACHE.get(k)
-    if hit is not None and hit[0] is flight and hit[1] is model:
-        _CACHE.move_to_end(k)
-        return hit[2]
-    value = compute()
-    _CACHE[k] = (flight, model, value)
-    while len(_CACHE) > _CACHE_SIZE:
-        _CACHE.popitem(last=False)
-    return value
-
-
-def _tkey(t: np.ndarray) -> tuple:
-    t = np.asarray(t, float)
-    return (t.size, float(t[0]) if t.size else 0.0, float(t[-1]) if t.size else 0.0, float(t.sum()))
-
-
-def _savgol_derivative(t: np.ndarray, x: np.ndarray, window_s: float = DERIVATIVE_WINDOW_S) -> np.ndarray:
-    dt = float(np.median(np.diff(t)))
-    n = max(5, int(round(window_s / dt)) | 1)
-    if len(t) <= n:
-        return np.gradient(x, t, axis=0)
-    return sps.savgol_filter(x, n, 2, deriv=1, delta=dt, axis=0)
+#: the nominal terms and predictions of these channels (one entry per flight, model and clock)
+_cached = FlightMemo(32)
 
 
 def _interp_rows(t: np.ndarray, tp: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -133,7 +102,7 @@ def mocap_body_rate(flight: Flight) -> tuple[np.ndarray, np.ndarray]:
         m = flight["mocap"]
         q = _continuous(np.asarray(m.fields["q"], float))
         q = q / np.linalg.norm(q, axis=1, keepdims=True)
-        qd = _savgol_derivative(m.t, q)
+        qd = _derivative(m.t, q, DERIVATIVE_WINDOW_S)
         w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
         a, b, c, d = qd[:, 0], qd[:, 1], qd[:, 2], qd[:, 3]
         # 2 vec(conj(q) (x) qdot), Hamilton product
@@ -150,7 +119,10 @@ def mocap_state(flight: Flight, t: np.ndarray) -> dict[str, np.ndarray]:
     (NaN outside the mocap's span)."""
     m = flight["mocap"]
     pos = np.asarray(m.fields["position"], float)
-    vel = np.asarray(m.fields["velocity"], float) if "velocity" in m.fields else _savgol_derivative(m.t, pos)
+    if "velocity" in m.fields:
+        vel = np.asarray(m.fields["velocity"], float)
+    else:
+        vel = _derivative(m.t, pos, DERIVATIVE_WINDOW_S)
     q = _continuous(np.asarray(m.fields["q"], float))
     qi = _interp_rows(t, m.t, q)
     qi = qi / np.linalg.norm(qi, axis=1, keepdims=True)

@@ -248,24 +248,31 @@ def _derivative(t: np.ndarray, x: np.ndarray, window_s: float = 0.1) -> np.ndarr
     return sps.savgol_filter(x, n, 2, deriv=1, delta=dt, axis=0)
 
 
-_MEMO: OrderedDict = OrderedDict()
-_MEMO_SIZE = 64
+class FlightMemo:
+    """Values computed for a flight (and a model, when they depend on it), remembered under a key:
+    the last ``size`` of them, least recently used dropped first. The flight and the model are held
+    by the entry and compared by identity, so their ids are not reused while cached (flights are
+    read-only; a model is not changed after its fit)."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._entries: OrderedDict = OrderedDict()
+
+    def __call__(self, flight: Flight, key: tuple, compute: Callable[[], Any], model: Any = None) -> Any:
+        k = (id(flight), id(model), *key)
+        hit = self._entries.get(k)
+        if hit is not None and hit[0] is flight and hit[1] is model:
+            self._entries.move_to_end(k)
+            return hit[2]
+        value = compute()
+        self._entries[k] = (flight, model, value)
+        while len(self._entries) > self.size:
+            self._entries.popitem(last=False)
+        return value
 
 
-def _memo(flight: Flight, key: tuple, compute: Callable[[], Any], model: Any = None) -> Any:
-    """``compute()`` remembered for ``flight`` (and ``model``, when the value depends on it) under
-    ``key``; both are held by the entry and compared by identity, so that their ids are not reused
-    while cached (flights are read-only; a model is not changed after its fit)."""
-    k = (id(flight), id(model), *key)
-    hit = _MEMO.get(k)
-    if hit is not None and hit[0] is flight and hit[1] is model:
-        _MEMO.move_to_end(k)
-        return hit[2]
-    value = compute()
-    _MEMO[k] = (flight, model, value)
-    while len(_MEMO) > _MEMO_SIZE:
-        _MEMO.popitem(last=False)
-    return value
+#: phases and force predictions of the replay
+_memo = FlightMemo(64)
 
 
 def _tkey(t: np.ndarray) -> tuple:
