@@ -23,6 +23,7 @@ from typing import Any
 
 from flightlog.errors import FlightLogError
 
+from .cli_backend import add_backend_arguments
 from .cli_dataset import add_dataset_parser
 from .cli_gap import add_gap_parser
 from .cli_odometry import add_eval_parser, add_report_parser, add_run_parser
@@ -352,6 +353,7 @@ def add_generate_parser(subparsers: argparse._SubParsersAction) -> None:
         "(crazyflie, dido, neural-fly, neuromhe); --config vehicle overrides apply on top",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_backend_arguments(p, "flights")
     p.set_defaults(func=cmd_generate)
 
 
@@ -381,7 +383,15 @@ def cmd_generate(args: argparse.Namespace) -> int:
     from sim.dataset import generate
 
     cfg = _generate_config(args)
-    ds = generate(args.out, cfg, workers=args.workers, progress=not args.no_progress, log=print)
+    ds = generate(
+        args.out,
+        cfg,
+        workers=args.workers,
+        progress=not args.no_progress,
+        log=print,
+        backend=args.backend,
+        address=args.address,
+    )
     splits = ", ".join(f"{k} {len(v)}" for k, v in ds.splits.items())
     print(
         f"wrote {args.out}: {len(ds.entries)} flights ({splits}), manifest {Path(args.out) / 'manifest.json'}"

@@ -9,6 +9,10 @@ fine-tunes from a model folder (same definition and architecture, else one error
     aio train dido-ds --out dido-models --nets acceleration \
         --features motors=rpm,attitude=mocap,anemometer=none,battery=none
 
+Several seeds (:mod:`eval.train_seeds`): ``aio train DATASET --out MODELS --seeds 0,1,2
+[--workers W] [--backend ray [--address ADDR]]`` trains each seed as a job into ``MODELS/seed_<k>/``
+and writes ``MODELS/seeds.json`` with the spread of every figure across the seeds.
+
 ``aio predict``: add the networks' ``network`` stream to a flight file (:class:`estimators.Estimator`).
 Registered in :data:`eval.cli.SUBCOMMANDS` by :func:`add_train_parser` and :func:`add_predict_parser`.
 """
@@ -16,6 +20,8 @@ Registered in :data:`eval.cli.SUBCOMMANDS` by :func:`add_train_parser` and :func
 from __future__ import annotations
 
 import argparse
+
+from .cli_backend import add_backend_arguments
 
 
 def add_train_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -37,7 +43,23 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--epochs", metavar="N", type=int, default=60, help="maximum epochs per network (default 60)"
     )
-    p.add_argument("--seed", metavar="K", type=int, default=0, help="seed (default 0)")
+    p.add_argument("--seed", metavar="K", type=int, default=None, help="seed (default 0)")
+    p.add_argument(
+        "--seeds",
+        metavar="LIST",
+        default=None,
+        help="train the same configuration once per seed (e.g. 0,1,2 or 0-4), each a job, into "
+        "MODELS/seed_<k>/, then write MODELS/seeds.json and print the spread across the seeds; "
+        "a re-run trains only the seeds whose folder is not complete",
+    )
+    p.add_argument(
+        "--workers",
+        metavar="W",
+        type=int,
+        default=1,
+        help="with --seeds: seeds trained at once (local processes, or the CPUs of a local Ray "
+        "instance; default 1: one after another in this process)",
+    )
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="torch device (default cpu)")
     p.add_argument(
         "--stride",
@@ -50,7 +72,13 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> None:
         "--patience", metavar="N", type=int, default=12, help="early-stopping patience, epochs (default 12)"
     )
     p.add_argument(
-        "--threads", metavar="N", type=int, default=None, help="torch threads (default: every core)"
+        "--threads",
+        metavar="N",
+        type=int,
+        default=None,
+        help="torch and BLAS threads (per seed with --seeds; default: every core, or 1 per seed "
+        "when several seeds train at once); the weights' last bits depend on it, so compare runs or "
+        "backends at the same --threads",
     )
     p.add_argument(
         "--no-cache", action="store_true", help="recompute the features instead of using the cache"
@@ -80,18 +108,26 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> None:
         help="use only the first fraction F of every train flight (learning curves; default 1)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_backend_arguments(p, "seeds (--seeds)")
     p.set_defaults(func=cmd_train)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
     from estimators.features import parse_substitutes
     from estimators.train import TrainConfig, train
+    from flightlog.errors import ValidationError
 
+    if args.seeds is not None and args.seed is not None:
+        raise ValidationError("give --seed K (one model) or --seeds LIST (one model per seed), not both")
+    if args.seeds is None and (args.backend != "local" or args.address is not None or args.workers != 1):
+        raise ValidationError(
+            "--backend, --address and --workers run several seeds as jobs: they need --seeds LIST"
+        )
     nets = tuple(n.strip() for n in args.nets.split(",") if n.strip())
     cfg = TrainConfig(
         nets=nets,
         epochs=args.epochs,
-        seed=args.seed,
+        seed=0 if args.seed is None else args.seed,
         device=args.device,
         stride_s=args.stride,
         patience=args.patience,
@@ -101,7 +137,26 @@ def cmd_train(args: argparse.Namespace) -> int:
         init=args.init,
         train_fraction=args.train_fraction,
     )
-    train(args.dataset, args.out, cfg, log=print, progress=not args.no_progress)
+    if args.seeds is not None:
+        from .train_seeds import parse_seeds, train_seeds
+
+        seeds = parse_seeds(args.seeds)
+        train_seeds(
+            args.dataset,
+            args.out,
+            cfg,
+            seeds,
+            backend=args.backend,
+            workers=args.workers,
+            address=args.address,
+            log=print,
+            progress=not args.no_progress,
+        )
+        return 0
+    from .train_seeds import blas_threads
+
+    with blas_threads(args.threads):  # --threads: numpy's and scipy's BLAS threads too
+        train(args.dataset, args.out, cfg, log=print, progress=not args.no_progress)
     return 0
 
 

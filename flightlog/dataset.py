@@ -10,7 +10,8 @@
 
 Every flight file is written atomically by :func:`flightlog.storage.save_flight`, then hashed
 (SHA-256 of the whole file) and recorded. The manifest is rewritten on every :meth:`Dataset.add`
-through a temporary file and :func:`os.replace`, so it is never half written. Writers are
+(or once for many flights, :meth:`Dataset.write` then :meth:`Dataset.record`) through a temporary
+file and :func:`os.replace`, so it is never half written. Writers are
 serialised by a per-folder lock inside the process and, where the OS offers it, an advisory
 ``fcntl.flock`` on the dataset folder itself across processes (no lock file is left in the
 folder); under the lock the manifest is re-read from disk and merged, so several writers (threads
@@ -74,8 +75,18 @@ def _json_normalised(value: Any, what: str) -> Any:
 
 
 def _write_json_atomic(path: Path, doc: Mapping[str, Any]) -> None:
+    """The manifest, indented, with each flight entry on one line (written by the C encoder: the
+    indenting one is pure Python, 4x slower on a manifest of 10 000 flights)."""
+    opts = {"ensure_ascii": False, "allow_nan": False}
+    head = {k: v for k, v in doc.items() if k != "flights"}
     buf = io.StringIO()
-    json.dump(doc, buf, indent=1, ensure_ascii=False, allow_nan=False)
+    json.dump(head, buf, indent=1, **opts)
+    if "flights" in doc:
+        text = buf.getvalue()
+        buf = io.StringIO()
+        buf.write(text[: text.rindex("}")].rstrip() + (",\n" if head else "\n"))
+        lines = ",\n".join("  " + json.dumps(e, **opts) for e in doc["flights"])
+        buf.write(' "flights": [\n' + lines + ("\n ]\n}" if lines else " ]\n}"))
     buf.write("\n")
     write_bytes_atomic(path, buf.getvalue().encode("utf-8"))
 
@@ -324,10 +335,22 @@ class Dataset:
 
     # ------------------------------------------------------------------ writing
     def add(self, flight: Flight, flight_id: str, split: str) -> Path:
-        """Save ``flight`` as ``<flight_id>.h5``, hash it and record it in the manifest.
+        """Save ``flight`` as ``<flight_id>.h5``, hash it and record it in the manifest
+        (:meth:`write` then :meth:`record`).
 
         An existing entry with the same id is replaced (regeneration after an interruption).
         """
+        entry = self.write(flight, flight_id, split)
+        self.record([entry])
+        return self.root / entry["file"]
+
+    def write(self, flight: Flight, flight_id: str, split: str) -> dict[str, Any]:
+        """Save ``flight`` as ``<flight_id>.h5`` and hash it, without recording it: returns the
+        manifest entry for :meth:`record`. Parallel writers (processes, Ray tasks) write and hash
+        their flights this way and leave the manifest to one process, which records many entries
+        in one rewrite: the rewrite costs time in proportion to the entries already listed, so one
+        per flight would make a large dataset's generation quadratic (``bench/bench_scale.py``).
+        A flight written but not recorded is flown again by a resumed run."""
         if not isinstance(flight_id, str) or not _ID_PATTERN.match(flight_id):
             raise ValidationError(
                 f"{self.root}: invalid flight id {flight_id!r} (letters, digits, '_', '-', '.'; "
@@ -350,10 +373,9 @@ class Dataset:
             "n_streams": len(flight.streams),
         }
         # Written and hashed under a private name first, outside the lock, so that parallel
-        # writers only queue for the rename and the manifest update; renaming and recording under
-        # the lock keeps a concurrent writer of the same id from recording a hash of the other's
-        # file (the last one in the lock wins both). A killed writer leaves only a temporary
-        # (``.*.tmp-*``), which the generator removes.
+        # writers only queue for the rename; renaming under the lock keeps a recording of the same
+        # id from listing the hash of another writer's file. A killed writer leaves only a
+        # temporary (``.*.tmp-*``), which the generator removes.
         staged = self.root / f".{file}.tmp-staged-{os.getpid()}-{uuid.uuid4().hex[:8]}"
         try:
             save_flight(flight, staged)
@@ -363,13 +385,27 @@ class Dataset:
             raise
         with _ManifestLock(self.root):
             os.replace(staged, path)
+        return entry
+
+    def record(self, entries: Sequence[Mapping[str, Any]]) -> None:
+        """List the flights :meth:`write` wrote (their entries) in the manifest, in one rewrite under
+        the folder lock; an entry replaces one of the same id. Entries are kept sorted by id, so
+        the manifest does not depend on which writer finished first."""
+        if not entries:
+            return
+        new = {}
+        for e in entries:
+            if not isinstance(e, Mapping) or any(k not in e for k in _ENTRY_KEYS):
+                raise ValidationError(f"{self.root}: a flight entry lacks one of {list(_ENTRY_KEYS)}")
+            new[e["id"]] = dict(e)
+        with _ManifestLock(self.root):
             manifest = _read_manifest(self.root)
-            flights = [e for e in manifest["flights"] if e["id"] != flight_id]
-            flights.append(entry)
+            flights = [e for e in manifest["flights"] if e["id"] not in new]
+            flights.extend(new.values())
+            flights.sort(key=lambda e: e["id"])
             manifest["flights"] = flights
             _write_json_atomic(self.root / MANIFEST_NAME, manifest)
             self._manifest = manifest
-        return path
 
 
 def split_ids(

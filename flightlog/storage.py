@@ -443,7 +443,8 @@ def save_flight(
         for key in (name, *stream.fields):
             if key in (".", ".."):
                 raise ValidationError(f"{path}: name {key!r} in stream '{name}' cannot be stored in HDF5")
-    metadata_json = json.dumps(flight.metadata, allow_nan=False)
+    # keys sorted: the bytes of a file do not depend on the order effects were registered in
+    metadata_json = json.dumps(flight.metadata, allow_nan=False, sort_keys=True)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.parent / f".{path.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     try:

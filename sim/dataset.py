@@ -36,6 +36,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import time
 import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field, fields
@@ -395,23 +396,43 @@ def _config_from_dict(cfg_dict: dict) -> GenerateConfig:
     )
 
 
-def _worker(args: tuple[str, dict, int, str, str, bool]) -> int:
-    """Fly one flight and add it to the dataset (atomically); returns the flights added (1)."""
+def _open_output(root: str) -> Dataset:
+    try:
+        return Dataset.open(root, verify=False)
+    except FormatError as exc:
+        import socket
+
+        raise FormatError(
+            f"{root} is not readable on the worker host {socket.gethostname()} ({exc}): the output "
+            "folder must be on a file system every worker sees at the same path"
+        ) from None
+
+
+def _worker(args: tuple[str, dict, int, str, str, bool]) -> list[dict[str, Any]]:
+    """Fly one flight and write its file (atomically); returns its manifest entry in a list (the
+    caller records the entries: :meth:`flightlog.dataset.Dataset.record`)."""
     root, cfg_dict, index, fid, split, overlap = args
     flight = fly_one(_config_from_dict(cfg_dict), index, overlap_sensors=overlap)
-    ds = Dataset.open(root, verify=False)
-    ds.add(flight, fid, split)
-    return 1
+    return [_open_output(root).write(flight, fid, split)]
 
 
-def _batch_worker(args: tuple[str, dict, list[tuple[int, str, str]]]) -> int:
-    """Fly one batch of flights together and add each to the dataset (each file atomically)."""
+def _batch_worker(args: tuple[str, dict, list[tuple[int, str, str]]]) -> list[dict[str, Any]]:
+    """Fly one batch of flights together and write each file (atomically); returns their entries."""
     root, cfg_dict, members = args
     flights = fly_together(_config_from_dict(cfg_dict), [i for i, _, _ in members])
-    ds = Dataset.open(root, verify=False)
-    for flight, (_, fid, split) in zip(flights, members, strict=True):
-        ds.add(flight, fid, split)
-    return len(members)
+    ds = _open_output(root)
+    return [ds.write(flight, fid, split) for flight, (_, fid, split) in zip(flights, members, strict=True)]
+
+
+#: the longest a finished flight waits to be listed in the manifest, s
+RECORD_EVERY_S = 1.0
+
+
+def _job_label(job: tuple) -> str:
+    """The flights of a :func:`_worker` or :func:`_batch_worker` job, for an error line."""
+    if isinstance(job[2], list):
+        return "flights " + ", ".join(fid for _, fid, _ in job[2])
+    return f"flight {job[3]}"
 
 
 def _remove_stale_temporaries(root: Path) -> int:
@@ -520,12 +541,20 @@ def generate(
     workers: int = 1,
     progress: bool = True,
     log: Callable[[str], None] | None = None,
+    backend: str = "local",
+    address: str | None = None,
 ) -> Dataset:
-    """Generate (or finish) the dataset ``out`` described by ``cfg`` with ``workers`` processes."""
+    """Generate (or finish) the dataset ``out`` described by ``cfg`` with ``workers`` processes,
+    or as Ray tasks (``backend="ray"``, :mod:`sim.parallel`: a local instance of ``workers`` CPUs,
+    or the cluster at ``address``, whose nodes must see ``out`` at the same absolute path). The
+    files and manifest do not depend on the backend or the worker count."""
     from tqdm import tqdm
+
+    from .parallel import JobFailed, check_backend, map_unordered
 
     if workers < 1:
         raise ValidationError(f"--workers must be >= 1, got {workers}")
+    check_backend(backend, address, workers)
     # validate everything a worker would, before any work starts
     from .vehicle import SimConfig, load_vehicle
 
@@ -542,7 +571,8 @@ def generate(
             'choose one in --config, e.g. [vehicle.wind] mode = "dryden"'
         )
 
-    root = Path(out)
+    # absolute: a Ray worker's working folder is not this one
+    root = Path(out).absolute()
     ds = Dataset.create(root, cfg.to_dict(), exist_ok=True)
     _remove_stale_temporaries(root)
     ids = flight_ids(cfg.flights)
@@ -553,9 +583,10 @@ def generate(
     done = len(ids) - len(todo)
     if log and done:
         log(f"{root}: {done} of {len(ids)} flights already done and verified, {len(todo)} to fly")
-    # one worker: the sensors of each flight in a second thread; several: every core is busy
-    # flying already, and the bulk sensor suite is the less work (sim.flight.fly)
-    overlap = workers <= 1
+    # one local worker: the sensors of each flight in a second thread; several (or Ray tasks of one
+    # CPU each): every core is busy flying already, and the bulk sensor suite is the less work
+    # (sim.flight.fly); the numbers are the same either way
+    overlap = workers <= 1 and backend == "local"
     if cfg.batch > 1:
         # the flights still to fly, in batches of cfg.batch (a resumed run batches what is left)
         fn = _batch_worker
@@ -572,18 +603,25 @@ def generate(
         if not loop_compiled():
             log(COMPILE_NOTE)
     bar = tqdm(total=len(ids), initial=done, unit="flight", desc="generate", disable=not progress)
+    # the manifest is rewritten at most once a second (RECORD_EVERY_S), not once per flight
+    unrecorded: list[dict[str, Any]] = []
+    last = time.monotonic()
     try:
-        if workers <= 1 or len(jobs) <= 1:
-            for job in jobs:
-                bar.update(fn(job))
-        else:
-            import multiprocessing as mp
-
-            ctx = mp.get_context("spawn" if os.name != "posix" else "forkserver")
-            with ctx.Pool(processes=min(workers, len(jobs))) as pool:
-                for n_done in pool.imap_unordered(fn, jobs):
-                    bar.update(n_done)
+        for _, entries in map_unordered(
+            fn, jobs, backend=backend, workers=workers, address=address, label=_job_label
+        ):
+            unrecorded += entries
+            bar.update(len(entries))
+            if time.monotonic() - last >= RECORD_EVERY_S:
+                ds.record(unrecorded)
+                unrecorded, last = [], time.monotonic()
+    except JobFailed:
+        # every job has ended: what a killed worker staged is removed, the flights written stay
+        _remove_stale_temporaries(root)
+        raise
     finally:
+        # the flights finished are listed whatever stopped the run
+        ds.record(unrecorded)
         bar.close()
     # every flight was verified before the run (``has_valid``) or hashed from its staged file when
     # written (``Dataset.add``): hashing them all once more here would only repeat that work

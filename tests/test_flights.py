@@ -174,7 +174,7 @@ def test_generate_reports_a_flight_missing_after_the_run(tmp_path, monkeypatch):
 
     cfg = GenerateConfig(flights=2, duration=0.5, seed=3, plan="hover")
     real = gen._worker
-    monkeypatch.setattr(gen, "_worker", lambda job: 0 if job[3] == "flight_0001" else real(job))
+    monkeypatch.setattr(gen, "_worker", lambda job: [] if job[3] == "flight_0001" else real(job))
     with pytest.raises(FormatError, match="missing after generation: flight_0001"):
         generate(tmp_path / "ds", cfg, workers=1, progress=False)
 
