@@ -13,9 +13,23 @@ a speed benchmark: one table, per set (arpl Crazyflie, CrazyPAD, NeuroMHE PX4) a
   accuracy on the training flights, fitted **leave one flight out** within the set and scored on
   the held-out flight;
 * **(b) a status network** (``--network MODELS``: a model folder with ``status.json``, e.g. one
-  trained by ``aio train`` on converted real flights with the anemometer-free substitutes): its
-  ``on_ground_probability`` above 0.5, on the flights whose inputs it finds. Without
-  ``--network`` the row says "not run".
+  trained by ``aio train`` on converted real flights with the anemometer-free substitutes; or
+  ``--train-network DIR``: trained here per set, :func:`train_folds`): its
+  ``on_ground_probability`` above 0.5, on the flights whose inputs it finds. Without either the
+  row says "not run". The substitutes follow what a set's logs carry (:func:`set_substitutes`):
+  arpl reads the mean motor command and the IMU norms, CrazyPAD (no IMU) the mean motor command
+  alone, NeuroMHE (no motors) the IMU norms alone; each flight is scored by a network that never
+  saw it (leave one flight out, or :data:`MAX_FOLDS` folds of flights for CrazyPAD's 21);
+* **(c) the IMU at rest**, not fitted: on the ground where the IMU is at rest over 0.1 s (the
+  labels' own rule for logs without a position), on every flight with an IMU: the baseline a
+  log without motors allows (NeuroMHE).
+
+Which inputs the labels share with the network is printed with it: NeuroMHE's labels come from
+the height alone and its network reads the IMU alone (independent); CrazyPAD's labels need the
+motors to find the floor levels it stands on between flights (the vehicle comes to rest up to
+0.15 m above its first floor level: the height alone mislabels up to 23 % of a log), so they share
+``esc.command`` with its network, though the take-off and touchdown instants are the height's;
+arpl has no position, so its labels are the motors and the IMU at rest, the network's own inputs.
 
 Figures per method: accuracy (share of 100 Hz samples whose state matches the label; mean and
 worst flight), and the delay of each detected transition after the label's (s, positive = late;
@@ -26,7 +40,7 @@ ones matched to no label). The labels' own timing is that of their rule (height 
 
 Where the labels come from the motors (arpl: no position), the baseline thresholds the same motors,
 so its accuracy is high by construction: the table's "labels" column says so. NeuroMHE's exports
-carry no motor stream: the baseline cannot run there ("not run").
+carry no motor stream: baseline (a) cannot run there ("not run"), (c) and the network can.
 """
 
 from __future__ import annotations
@@ -159,7 +173,30 @@ def _held_out(rel: str, files: list[str] | None) -> bool:
     return files is None or rel in files or Path(rel).name in files
 
 
-def network_rows(flights: list[tuple[str, Any, Any]], networks) -> tuple[list[dict[str, Any]], str]:
+def observer_status(t: np.ndarray, p_ground: np.ndarray) -> np.ndarray:
+    """The flight status as the AIO observer reads the on-ground probability
+    (:func:`observer.core.status_step`, :class:`observer.ObserverConfig`'s ``p_air``, ``p_ground``,
+    ``dwell_s``): starting on the ground, it turns "in the air" once the probability has stayed
+    below ``p_air`` for ``dwell_s``, and back once it has stayed above ``p_ground`` as long."""
+    from observer import ObserverConfig
+
+    cfg = ObserverConfig()
+    out = np.zeros(len(t), bool)
+    on, since = True, math.nan
+    for i, (ti, pg) in enumerate(zip(t, p_ground, strict=True)):
+        if (pg < cfg.p_air) if on else (pg > cfg.p_ground):
+            since = ti if math.isnan(since) else since
+            if ti - since >= cfg.dwell_s:
+                on, since = not on, math.nan
+        else:
+            since = math.nan
+        out[i] = on
+    return out
+
+
+def network_rows(
+    flights: list[tuple[str, Any, Any]], networks, observer: list[dict[str, Any]] | None = None
+) -> tuple[list[dict[str, Any]], str]:
     """Each status network of ``networks`` (:func:`parse_networks`) on its held-out flights of the
     set, where it finds their inputs."""
     from estimators import Estimator
@@ -183,10 +220,14 @@ def network_rows(flights: list[tuple[str, Any, Any]], networks) -> tuple[list[di
                 missing.append(f"{rel}: {' '.join(str(exc).split())}")
                 continue
             lab = status_labels(fl, res.t).on_ground
-            pred = np.asarray(res["on_ground_probability"], float).reshape(-1) > 0.5
-            row = score(res.t, lab, pred)
+            pg = np.asarray(res["on_ground_probability"], float).reshape(-1)
+            row = score(res.t, lab, pg > 0.5)
             row.update({"file": rel, "models": models})
             rows.append(row)
+            if observer is not None:
+                row = score(res.t, lab, observer_status(res.t, pg))
+                row.update({"file": rel, "models": models})
+                observer.append(row)
     if not used and not missing:
         return [], "not run: no network given for these flights" + _trainable(flights)
     note = f"{len(rows)} held-out flights, models {', '.join(used)}"
@@ -197,6 +238,38 @@ def network_rows(flights: list[tuple[str, Any, Any]], networks) -> tuple[list[di
 
 #: the anemometer-free substitutes of the status network on these logs (no battery, no barometer)
 ANEMOMETER_FREE = "anemometer=none,battery=none,baro=none"
+#: at most this many folds of held-out flights per set (leave-one-flight-out up to this many flights)
+MAX_FOLDS = 6
+
+
+def set_substitutes(flights) -> str:
+    """The status network's substitutes for a set, from what its logs carry: :data:`ANEMOMETER_FREE`,
+    and ``imu=none`` where no log of the set has an accelerometer (CrazyPAD's motor logs),
+    ``motors=none`` where none has a motor stream (NeuroMHE's PX4 exports)."""
+    subs = ANEMOMETER_FREE
+    if not any("imu" in fl and "accel" in fl["imu"] for _, fl, _ in flights):
+        subs += ",imu=none"
+    if not any("esc" in fl for _, fl, _ in flights):
+        subs += ",motors=none"
+    return subs
+
+
+def _label_inputs(lab) -> set[str]:
+    """The ``stream.field`` a flight's labels were derived from (:attr:`StatusLabels.source`)."""
+    used = set()
+    if lab.motor_source:
+        used.add(lab.motor_source)
+    if lab.height is not None:
+        used.add("mocap.position")
+    if "IMU rest" in lab.source:
+        used |= {"imu.accel", "imu.gyro"}
+    return used
+
+
+def shared_inputs(defn, flights) -> list[str]:
+    """The network's inputs that the flights' labels were derived from too (sorted)."""
+    reads = {f"{c['stream']}.{c['field']}" for c in defn["inputs"] if c["op"] != "constant"}
+    return sorted(reads & set().union(*(_label_inputs(lab) for _, _, lab in flights)))
 
 
 def _trainable(flights) -> str:
@@ -254,42 +327,82 @@ def _cut(fl, lab) -> float:
     return float(g[np.argmin(np.abs(g - mid))]) if g.size else mid
 
 
-def train_folds(name: str, flights, out: Path, epochs: int) -> list[tuple[str, list[str]]]:
-    """Leave-one-flight-out status networks with :data:`ANEMOMETER_FREE` on the flights of a set
-    that have its inputs (:func:`estimators.train.train`, one torch thread): for each held-out
-    flight a dataset of the others (the last one the val split; with a single other flight, its
-    two halves, cut by :func:`_cut`) and the held-out flight as its test split, trained into
-    ``out/<set>/<flight>``. Returns the ``--network`` entries scoring each on its flight."""
+def train_folds(name: str, flights, out: Path, epochs: int) -> tuple[list[tuple[str, list[str]]], dict]:
+    """Status networks with the set's substitutes (:func:`set_substitutes`) on the flights of a set
+    that have their inputs, each scored on flights it never saw (:func:`estimators.train.train`,
+    one torch thread): the flights in sorted order are dealt round-robin into ``min(n,``
+    :data:`MAX_FOLDS` ``)`` folds (leave one flight out for up to :data:`MAX_FOLDS` flights); for
+    each fold a dataset of the other flights (every fifth of them, at least one, the val split;
+    with a single other flight, its two halves, cut by :func:`_cut`) and the fold's flights as its
+    test split, trained into ``out/<set>/<fold>`` (a model already there, from an earlier run into
+    the same ``out``, is reused). Returns the ``--network`` entries scoring each
+    model on its fold, and what the networks read (``{"substitutes", "inputs", "shared"}``)."""
     from estimators.features import apply_substitutes, get_definition, missing_inputs, parse_substitutes
     from estimators.train import TrainConfig, train
     from flightlog.dataset import Dataset
     from flightlog.real_dataset import flight_id
 
-    defn = apply_substitutes(get_definition("status"), ANEMOMETER_FREE)
+    subs = set_substitutes(flights)
+    defn = apply_substitutes(get_definition("status"), subs)
     ok = [(rel, fl, lab) for rel, fl, lab in flights if not missing_inputs(fl, defn)]
+    info = {
+        "substitutes": subs,
+        "inputs": [c["name"] for c in defn["inputs"]],
+        "shared": shared_inputs(defn, ok),
+    }
     if len(ok) < 2:
-        return []
+        return [], info
     cfg = TrainConfig(
-        nets=("status",), epochs=epochs, patience=20, threads=1, features=parse_substitutes(ANEMOMETER_FREE)
+        nets=("status",), epochs=epochs, patience=20, threads=1, features=parse_substitutes(subs)
     )
+    k = min(len(ok), MAX_FOLDS)
+    folds = [ok[i::k] for i in range(k)]
     nets = []
-    for rel, fl, _ in ok:
-        others = [f for f in ok if f[0] != rel]
-        fid = flight_id(Path(rel))
-        ds_root, models = out / name / f"{fid}.dataset", out / name / fid
-        ds = Dataset.create(ds_root, {"kind": "real-logs", "bench": "real_status", "held_out": rel})
-        ds.add(fl, fid, "test")
+    for i, held in enumerate(folds):
+        held_rels = {rel for rel, _, _ in held}
+        others = [f for f in ok if f[0] not in held_rels]
+        tag = flight_id(Path(held[0][0])) if len(held) == 1 else f"fold{i}"
+        ds_root, models = out / name / f"{tag}.dataset", out / name / tag
+        if (models / "status.json").exists() and (models / "metrics.json").exists():
+            nets.append((str(models), sorted(held_rels)))  # trained by an earlier run: reused
+            continue
+        ds = Dataset.create(
+            ds_root, {"kind": "real-logs", "bench": "real_status", "held_out": sorted(held_rels)}
+        )
+        for rel, fl, _ in held:
+            ds.add(fl, flight_id(Path(rel)), "test")
         if len(others) == 1:
             orel, ofl, olab = others[0]
             t = _cut(ofl, olab)
             ds.add(ofl.slice(None, t), f"{flight_id(Path(orel))}_a", "train")
             ds.add(ofl.slice(t, None), f"{flight_id(Path(orel))}_b", "val")
         else:
-            for i, (orel, ofl, _) in enumerate(others):
-                ds.add(ofl, flight_id(Path(orel)), "val" if i == len(others) - 1 else "train")
+            n_val = max(1, len(others) // 5)
+            val = {others[j][0] for j in range(len(others) - 1, -1, -max(1, len(others) // n_val))[:n_val]}
+            for orel, ofl, _ in others:
+                ds.add(ofl, flight_id(Path(orel)), "val" if orel in val else "train")
         train(ds_root, models, cfg, log=lambda line: print(f"  {line}", file=sys.stderr), progress=False)
-        nets.append((str(models), [rel]))
-    return nets
+        nets.append((str(models), sorted(held_rels)))
+    return nets, info
+
+
+def imu_rest_rows(flights) -> tuple[list[dict[str, Any]], str]:
+    """Baseline (c), not fitted: on the ground where the IMU is at rest (the labels' own rule for
+    logs without a position, :func:`flightlog.status_labels._imu_still`: every specific force within
+    1.5 m/s^2 of g and every rate below 0.5 rad/s over 0.1 s), on the flights with an IMU."""
+    from flightlog.status_labels import _imu_still
+
+    rows = []
+    for rel, fl, lab in flights:
+        if "imu" not in fl or not {"accel", "gyro"} <= set(fl["imu"].fields):
+            continue
+        row = score(lab.t, lab.on_ground, _imu_still(fl, lab.t))
+        row["file"] = rel
+        rows.append(row)
+    if not rows:
+        return [], "not run: no IMU in these logs"
+    n_skip = len(flights) - len(rows)
+    return rows, f"{len(rows)} flights with an IMU" + (f" ({n_skip} without)" if n_skip else "")
 
 
 def run(root: Path, network, train_dir: Path | None = None, epochs: int = 300) -> dict[str, Any]:
@@ -317,10 +430,31 @@ def run(root: Path, network, train_dir: Path | None = None, epochs: int = 300) -
         }
         rows, note = baseline_rows(flights)
         entry["baseline"] = {"note": note, "summary": summary(rows), "per_flight": rows}
+        rows, note = imu_rest_rows(flights)
+        if "IMU rest" in " ".join(entry["labels_from"]) and rows:
+            note += "; the labels' own rule where they come from motors and the IMU"
+        entry["imu_rest"] = {"note": note, "summary": summary(rows), "per_flight": rows}
+        nets = list(network or [])
         if train_dir is not None:
-            network = list(network or []) + train_folds(name, flights, train_dir, epochs)
-        if network:
-            rows, note = network_rows(flights, network)
+            trained, info = train_folds(name, flights, train_dir, epochs)
+            nets += trained
+            entry["network_inputs"] = info
+        if nets:
+            obs_rows: list[dict[str, Any]] = []
+            rows, note = network_rows(flights, nets, obs_rows)
+            entry["network_observer"] = {
+                "note": "the same networks, status by the observer's hysteresis (p_air 0.3, p_ground 0.7, "
+                "dwell 0.05 s)",
+                "summary": summary(obs_rows),
+                "per_flight": obs_rows,
+            }
+            info = entry.get("network_inputs")
+            if info:
+                note += f"; {info['substitutes']}: reads {', '.join(info['inputs'])}; " + (
+                    f"labels share {', '.join(info['shared'])}"
+                    if info["shared"]
+                    else "labels independent of its inputs"
+                )
             entry["network"] = {"note": note, "summary": summary(rows), "per_flight": rows}
         else:
             entry["network"] = {"note": "not run: no --network MODELS given", "summary": {}}
@@ -355,8 +489,12 @@ def format_table(res: dict[str, Any], per_flight: bool = False) -> str:
         )
         for key, title in (
             ("baseline", "(a) mean-command threshold, LOFO"),
-            ("network", "(b) status network"),
+            ("imu_rest", "(c) IMU at rest, not fitted"),
+            ("network", "(b) status network, p > 0.5"),
+            ("network_observer", "(b) status network, observer's status"),
         ):
+            if key not in e:
+                continue
             m = e[key]
             s = m["summary"]
             if not s:

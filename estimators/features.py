@@ -393,6 +393,7 @@ SUBSTITUTES: dict[str, dict[str, str]] = {
         "command": "ESC command 0..1 (esc.command), the paper's input",
         "rpm": "rotor speed in rpm (esc.rpm) instead of the ESC command",
         "pwm": "motor PWM (esc.pwm) instead of the ESC command",
+        "none": "no motor input (status network only: NeuroMHE's PX4 exports carry no motors)",
     },
     "attitude": {
         "attitude": "the onboard attitude estimate (attitude.q), the paper's input",
@@ -474,9 +475,10 @@ def apply_substitutes(defn: Mapping[str, Any], choices: Mapping[str, str] | str 
     ``motors`` renames the ESC-command channels (``esc.command`` -> ``esc.rpm``,
     ``esc.command_mean`` -> ``esc.rpm_mean``) and reads the chosen field; ``attitude`` reads the
     chosen stream's ``q`` (the channel keeps its name ``attitude.R``); ``anemometer=none``,
-    ``battery=none`` and ``baro=none`` drop those channels; ``battery=V:A`` replaces them by
-    constant channels (op ``constant``). Choices equal to the paper's inputs, or concerning inputs
-    this definition does not read (``baro`` for the acceleration network), leave it as it is (the
+    ``battery=none``, ``baro=none`` and ``motors=none`` (status network only) drop those channels;
+    ``battery=V:A`` replaces them by constant channels (op ``constant``). Choices equal to the
+    paper's inputs, or concerning inputs this definition does not read (``baro`` for the
+    acceleration network), leave it as it is (the
     same hash, so the same cache and models); one set of choices thus serves every network. The
     choices that changed a channel are recorded as ``defn["substitutes"]``."""
     choices = parse_substitutes(choices)
@@ -495,6 +497,13 @@ def apply_substitutes(defn: Mapping[str, Any], choices: Mapping[str, str] | str 
     for ch in out["inputs"]:
         ch = dict(ch)
         stream, fld = ch.get("stream"), ch.get("field")
+        if stream == "esc" and fld == "command" and changed.get("motors") == "none":
+            if out["name"] != "status":
+                raise FeatureError(
+                    f"the {out['name']} network reads the motors and has no substitute for them (motors=none)"
+                )
+            used.add("motors")
+            continue
         if stream == "esc" and fld == "command" and "motors" in changed:
             new = _MOTOR_FIELDS[changed["motors"]]
             ch["field"] = new

@@ -167,7 +167,11 @@ def add_report_parser(subparsers: argparse._SubParsersAction) -> None:
         "files beside it): network predictions vs truth, velocity error of the network alone vs fused, "
         "position vs truth per axis, bias estimates vs truth, the trajectory in two halves, and the "
         "baseline table; and DIR/<result>.rrd, the rerun recording of each result (estimate vs truth), "
-        "linked from both pages.",
+        "linked from both pages. A result of a real log (no 'estimate': the parts the log supports) gets "
+        "its reference and provenance, one line per part that ran with its error against the reference "
+        "(attitude RMSE beside the log's onboard estimate, dead-reckoning drift, height RMSE), one line "
+        "per part skipped with the reason, and the figures of what ran; every section ends with the "
+        "capability map of 'aio info --capabilities'.",
     )
     p.add_argument("results", metavar="RESULT", nargs="+", help="result files written by 'aio run'")
     p.add_argument("--out", metavar="DIR", required=True, help="output folder")

@@ -177,13 +177,6 @@ def run_odometry(flight: Flight, estimator=None, config: OdometryConfig | None =
 ATTITUDE_STREAM = "estimate_attitude"
 #: the barometer's pressure altitude on a real log (fields ``height`` m up, ``down`` m NED)
 PRESSURE_ALTITUDE_STREAM = "pressure_altitude"
-#: a log "starts at rest" when, over its first ``ObserverConfig.init_s`` seconds, the mean specific
-#: force is within this of ``g`` (m/s^2) ...
-REST_ACCEL_TOL = 0.5
-#: ... the mean gyro below this (rad/s) ...
-REST_GYRO_TOL = 0.1
-#: ... and the reference's speed, where it has one, below this (m/s)
-REST_SPEED_TOL = 0.1
 
 
 def _needs_reason(flight: Flight, needs: Iterable[str]) -> str:
@@ -211,26 +204,13 @@ def _attitude_reference(flight: Flight) -> tuple[str, Stream] | None:
 
 
 def starts_at_rest(flight: Flight, config: ObserverConfig | None = None) -> bool:
-    """Whether the log starts still (on the floor, or hovering in place: DIDO's circle sequences
-    start hovering at under 0.04 m/s), so that the observer may start at zero velocity: over the
-    first ``init_s`` seconds the mean specific force is within :data:`REST_ACCEL_TOL` of ``g``, the
-    mean gyro below :data:`REST_GYRO_TOL` and the reference's speed, where it has one, below
-    :data:`REST_SPEED_TOL` throughout."""
+    """Whether the log starts still (on the floor, or hovering in place), so that the observer may
+    start at zero velocity: the capability map's rule, :func:`flightlog.capabilities.starts_still`,
+    over the observer's ``init_s`` with its ``gravity`` (one rule for the map and ``aio run``)."""
+    from flightlog.capabilities import starts_still
+
     config = config or ObserverConfig()
-    imu = flight["imu"]
-    sel = imu.t <= imu.t[0] + config.init_s
-    a_mean = np.asarray(imu["accel"], np.float64)[sel].mean(axis=0)
-    w_mean = np.asarray(imu["gyro"], np.float64)[sel].mean(axis=0)
-    if abs(float(np.linalg.norm(a_mean)) - config.gravity) >= REST_ACCEL_TOL:
-        return False
-    if float(np.linalg.norm(w_mean)) >= REST_GYRO_TOL:
-        return False
-    ref = reference(flight)
-    if ref is None:
-        return True
-    v = ref["velocity"] if "velocity" in ref else np.gradient(ref["position"], ref.t, axis=0)
-    early = ref.t <= ref.t[0] + config.init_s
-    return bool(np.all(np.linalg.norm(np.asarray(v, np.float64)[early], axis=1) < REST_SPEED_TOL))
+    return starts_still(flight, config.init_s, config.gravity)
 
 
 def _start_state(flight: Flight, config: ObserverConfig, origin: np.ndarray, rest: bool):
@@ -337,8 +317,8 @@ def run_supported(
     * with a barometer, :data:`PRESSURE_ALTITUDE_STREAM`.
 
     How the dead reckoning and the attitude filter started (and that the heading follows the gyro
-    alone without a magnetometer: the capability map's "dead reckoning" row, which reads the
-    magnetometer, says "no" for such a log) is the result's ``metadata["run_notes"]``.
+    alone without a magnetometer, as the capability map's "dead reckoning" row says) is the
+    result's ``metadata["run_notes"]``.
     """
     from flightlog.capabilities import has
 

@@ -66,8 +66,9 @@ embedded), with the numbers in ``DIR/summary.json``:
    flight: accuracy, and the delay of each of its takeoff / touchdown transitions after the label's
    (the nearest of the same kind within :data:`TRANSITION_MATCH_S`). Where the labels come from the
    motors alone (arpl: no position), the baseline reads the same motors, so its accuracy is near 1
-   by construction: the table says which labels each set has. The trained status network's row
-   reads "not run" until ``aio validate`` runs shipped models.
+   by construction: the table says which labels each set has. The status network's row reads "not
+   run" and names ``bench/real_status.py --train-network``, which trains and scores status networks
+   on these logs.
 
 :func:`validate` runs it all and returns the summary; :func:`write_report` writes the three files
 (each to a temporary name, then renamed). The command is :mod:`eval.cli_validate`.
@@ -1006,7 +1007,11 @@ def _status_network_line() -> str:
         have = False
     if not have:
         return "not run: no trained models"
-    return "not run: aio validate does not run the trained networks yet (models are present)"
+    return (
+        "not run: aio validate does not run the trained networks (the shipped status network reads the "
+        "anemometers, which no real log has; status networks trained on these logs, leave one flight "
+        "out, with the substitutes each set allows: python bench/real_status.py --train-network DIR)"
+    )
 
 
 # ------------------------------------------------------------------------------ everything

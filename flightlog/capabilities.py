@@ -14,7 +14,16 @@ using one is reported. A slot is ``required`` (the part cannot run without it) o
 with less: a note says what is lost). A part may also name its *reference* slots: what training or
 evaluation against ground truth needs (``truth`` in simulation, ``mocap`` in a real log). A part
 whose requirements name another part (``part:velocity network``) needs that part supported;
-``any_of`` names optional slots of which at least one must be filled.
+``any_of`` names optional slots of which at least one must be filled. ``conditions`` name entries
+of :data:`CONDITIONS`: what a part needs of the flight's content, not only of its streams (the
+IMU-only dead reckoning starts at zero velocity, so the log must start still); each is checked
+once the part's required slots are filled, and a failed one is a ``lacks`` entry with its reason.
+
+These rules are the ones ``aio run`` applies on a real log (:func:`eval.odometry.run_supported`):
+the dead reckoning runs without a magnetometer (the heading follows the gyro alone, from the
+reference's first attitude), from a still start only; the attitude filter needs a still start or
+a reference attitude to start from. ``tests/test_capabilities.py`` runs both on every shared real
+set and checks that they agree.
 
 :func:`capabilities` returns one row per part::
 
@@ -27,9 +36,11 @@ whose requirements name another part (``part:velocity network``) needs that part
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 from .flight import Flight
 
@@ -55,6 +66,77 @@ class Part:
     note: str = ""
     #: labels of optional slots of which at least one must be filled
     any_of: tuple[str, ...] = ()
+    #: names of :data:`CONDITIONS` the flight's content must meet
+    conditions: tuple[str, ...] = ()
+
+
+#: Seconds at the start of a log over which a still start is judged: the observer's
+#: ``ObserverConfig.init_s`` (its initial state is the mean of these samples).
+STILL_INIT_S = 0.5
+#: Standard gravity (m/s^2), the observer's ``ObserverConfig.gravity``.
+STILL_GRAVITY = 9.80665
+#: A still start: over the first :data:`STILL_INIT_S` s the mean specific force is within this of
+#: gravity (m/s^2) ...
+STILL_ACCEL_TOL = 0.5
+#: ... the mean angular rate below this (rad/s) ...
+STILL_GYRO_TOL = 0.1
+#: ... and the reference's speed (``truth``, else ``mocap``, where it has a position) below this
+#: (m/s) throughout: on the floor, or hovering in place (DIDO's circle sequences start hovering at
+#: under 0.04 m/s; its other sequences start at 0.3 m/s and more).
+STILL_SPEED_TOL = 0.1
+
+
+def _reference(flight: Flight):
+    for name in ("truth", "mocap"):
+        if name in flight and "position" in flight[name]:
+            return flight[name]
+    return None
+
+
+def starts_still(flight: Flight, init_s: float = STILL_INIT_S, gravity: float = STILL_GRAVITY) -> bool:
+    """Whether the log starts still (:data:`STILL_ACCEL_TOL`, :data:`STILL_GYRO_TOL`,
+    :data:`STILL_SPEED_TOL`), so that an observer may start at zero velocity; False without an IMU."""
+    if not (has(flight, "imu.accel") and has(flight, "imu.gyro")):
+        return False
+    imu = flight["imu"]
+    sel = imu.t <= imu.t[0] + init_s
+    a_mean = np.asarray(imu["accel"], np.float64)[sel].mean(axis=0)
+    w_mean = np.asarray(imu["gyro"], np.float64)[sel].mean(axis=0)
+    if abs(float(np.linalg.norm(a_mean)) - gravity) >= STILL_ACCEL_TOL:
+        return False
+    if float(np.linalg.norm(w_mean)) >= STILL_GYRO_TOL:
+        return False
+    ref = _reference(flight)
+    if ref is None:
+        return True
+    v = ref["velocity"] if "velocity" in ref else np.gradient(ref["position"], ref.t, axis=0)
+    early = ref.t <= ref.t[0] + init_s
+    return bool(np.all(np.linalg.norm(np.asarray(v, np.float64)[early], axis=1) < STILL_SPEED_TOL))
+
+
+def _still_start(flight: Flight) -> str:
+    if "truth" in flight or starts_still(flight):
+        return ""
+    return "the log starts moving; the observer starts at zero velocity"
+
+
+def _initial_attitude(flight: Flight) -> str:
+    if (
+        "truth" in flight
+        or starts_still(flight)
+        or any(has(flight, a) for a in ("truth.q", "mocap.q", "attitude.q"))
+    ):
+        return ""
+    return "the log starts in flight and has no reference attitude to start from"
+
+
+#: Conditions on a real log's content: name -> (what it asks, check returning "" or why it fails).
+#: A simulated flight (with ``truth``) meets them all: the simulator starts every flight on the
+#: floor, and ``aio run`` runs every part on it (:func:`eval.odometry.run_odometry`).
+CONDITIONS: dict[str, tuple[str, Callable[[Flight], str]]] = {
+    "still start": ("starts still (on the floor or hovering in place)", _still_start),
+    "initial attitude": ("starts still, or has a reference attitude to start from", _initial_attitude),
+}
 
 
 _IMU_ACCEL = Slot("accelerometer", ("imu.accel",))
@@ -65,14 +147,21 @@ _ACC_REF = Slot("ground-truth acceleration", ("truth.acceleration", "mocap.accel
 _POS_REF = Slot("ground-truth position", ("truth.position", "mocap.position"))
 _MOTORS = Slot("motors", ("esc.command", "esc.rpm", "esc.pwm"))
 
-#: What a reference alternative is, when it is not ground truth.
-REFERENCE_NOTES = {
+#: What a reference alternative is, when it is not ground truth: by ``stream.field``, or by
+#: ``(slot label, stream.field)`` where it depends on what the slot is for.
+REFERENCE_NOTES: dict[str | tuple[str, str], str] = {
     "attitude.q": "the flight controller's estimate, not ground truth",
     "mocap.velocity": "differentiated",
-    "mocap.position": "labels from motors and height",
-    "land_detected.landed": "the flight controller's land detector",
-    "esc.command": "labels from the motors alone",
+    ("on-ground labels", "mocap.position"): "labels from motors and height",
+    ("on-ground labels", "land_detected.landed"): "the flight controller's land detector",
+    ("on-ground labels", "esc.command"): "labels from the motors alone",
 }
+
+
+def _reference_note(label: str, got: str) -> str:
+    note = REFERENCE_NOTES.get((label, got), REFERENCE_NOTES.get(got, ""))
+    return f" ({note})" if note else ""
+
 
 #: The pipeline's parts (order = order of the table).
 PARTS: tuple[Part, ...] = (
@@ -86,6 +175,7 @@ PARTS: tuple[Part, ...] = (
         ),
         (_ATT_REF,),
         "Mahony filter with gyro bias (observer.attitude); compared with attitude.q where the log has one",
+        conditions=("initial attitude",),
     ),
     Part(
         "pressure altitude",
@@ -188,9 +278,19 @@ PARTS: tuple[Part, ...] = (
     Part(
         "dead reckoning",
         "observer",
-        (_IMU_ACCEL, _IMU_GYRO, Slot("magnetometer", ("mag.field",))),
+        (
+            _IMU_ACCEL,
+            _IMU_GYRO,
+            Slot(
+                "magnetometer",
+                ("mag.field",),
+                False,
+                "heading follows the gyro alone, from the reference's first attitude (else north)",
+            ),
+        ),
         (_POS_REF,),
-        "ObserverConfig(dead_reckoning=True): IMU only, the baseline",
+        "ObserverConfig(dead_reckoning=True): IMU only, the baseline (aio run: estimate_imu)",
+        conditions=("still start",),
     ),
     Part("gap: specific force", "gap", (_IMU_ACCEL,), note="IMU noise, bias, vibration"),
     Part("gap: angular rate", "gap", (_IMU_GYRO,), note="gyro noise and bias"),
@@ -256,6 +356,12 @@ def capabilities(flight: Flight, parts: Sequence[Part] = PARTS) -> list[dict[str
                 subs[slot.label] = f"{got} instead of {slot.alternatives[0]}"
         if part.any_of and not any(label in uses for label in part.any_of):
             lacks.append("one of " + " or ".join(part.any_of))
+        if not lacks:
+            for cond in part.conditions:
+                asks, check = CONDITIONS[cond]
+                why = check(flight)
+                if why:
+                    lacks.append(f"{asks}: {why}")
         ref: dict[str, str] | None = None
         ref_lacks: list[str] = []
         if part.reference:
@@ -265,7 +371,7 @@ def capabilities(flight: Flight, parts: Sequence[Part] = PARTS) -> list[dict[str
                 if got is None:
                     ref_lacks.append(f"{slot.label} ({' | '.join(slot.alternatives)})")
                 else:
-                    ref[slot.label] = got + (f" ({REFERENCE_NOTES[got]})" if got in REFERENCE_NOTES else "")
+                    ref[slot.label] = got + _reference_note(slot.label, got)
         ok = not lacks
         supported[part.name] = ok
         rows.append(

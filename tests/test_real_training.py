@@ -230,6 +230,29 @@ def test_substitutes_on_a_real_dido_sequence(real_data):
         compute_flight(f, get_definition("acceleration"))
 
 
+def test_status_network_without_motors_reads_the_imu_of_a_px4_export(real_data):
+    """``motors=none`` (status network only): NeuroMHE's PX4 exports carry no motor stream, so the
+    status network reads the IMU norms alone; its on-ground targets come from the height (labels
+    independent of its inputs); the acceleration network has no substitute for the motors."""
+    d = apply_substitutes(get_definition("status"), "motors=none,anemometer=none,battery=none,baro=none")
+    assert [c["name"] for c in d["inputs"]] == ["imu.accel_norm", "imu.gyro_norm"]
+    assert d["substitutes"]["motors"] == "none"
+    with pytest.raises(FlightLogError, match="no substitute for them"):
+        apply_substitutes(get_definition("acceleration"), "motors=none")
+    folder = real_data / "neuromhe-px4" / "NeuroMHE"
+    if not folder.is_dir():
+        pytest.skip(f"no NeuroMHE export under {folder}")
+    f = read_flight(folder)
+    assert "esc" not in f
+    ff = compute_flight(f, d)
+    assert ff.x.shape[1] == 2 and np.all(np.isfinite(ff.x))
+    # on the floor the specific force's norm is g; the labels say ground at both ends, air between
+    assert target_sources(f, "on_ground")["target"] == "labels from height alone (no motor stream)"
+    g = ff.y[:, 0] > 0.5
+    assert g[0] and g[-1] and not g.all()
+    assert np.median(ff.x[g, 0]) == pytest.approx(G, abs=0.3)
+
+
 # ------------------------------------------------------------------------ datasets and training
 def test_dataset_make_builds_a_manifest_split_by_flight(log_folder, real_ds, tmp_path):
     ds = Dataset.open(real_ds)

@@ -111,3 +111,54 @@ def test_real_logs(real_data):
     i = np.searchsorted(lab.t, t_fall)
     assert lab.motor[i] < lab.motor_threshold and not lab.on_ground[i]
     assert lab.on_ground[0] and lab.on_ground[-1]
+
+
+def _real_status_bench():
+    """``bench/real_status.py`` as a module (the bench is a script, not a package)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "bench" / "real_status.py"
+    spec = importlib.util.spec_from_file_location("real_status_bench", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_observer_status_has_the_observers_hysteresis_and_dwell():
+    """Starting on the ground: a probability falling to 0.2 at 1 s (below p_air 0.3) turns the
+    status "in the air" 0.05 s later (the dwell); a 0.02 s spike to 0.9 does not switch it back;
+    0.5 (between the thresholds) keeps it; 0.8 held from 3 s turns it "on the ground" at 3.05 s."""
+    bench = _real_status_bench()
+    t = np.arange(0, 4.0, 0.01)
+    p = np.where(t < 1.0, 1.0, 0.2)
+    p[(t >= 1.5) & (t < 1.52)] = 0.9
+    p[(t >= 2.0) & (t < 3.0)] = 0.5
+    p[t >= 3.0] = 0.8
+    on = bench.observer_status(t, p)
+    up, down = transitions(t, on)
+    assert up == pytest.approx([1.05]) and down == pytest.approx([3.05])
+
+
+def test_status_network_inputs_follow_the_sets_and_the_labels_overlap_is_named(real_data):
+    """NeuroMHE (no motors): the network reads the IMU alone, its labels the height alone, no
+    overlap; CrazyPAD (no IMU): the network reads the mean motor command, which its labels use
+    too (to find the floor levels), and the bench says so."""
+    bench = _real_status_bench()
+    from estimators.features import apply_substitutes, get_definition
+
+    for name, subs, inputs, shared in (
+        ("neuromhe-px4", "motors=none", ["imu.accel_norm", "imu.gyro_norm"], []),
+        ("crazypad", "imu=none", ["esc.command_mean"], ["esc.command"]),
+    ):
+        if not (real_data / name).is_dir():
+            continue
+        flights = [
+            (rel, fl, status_labels(fl, bench.clock(fl))) for rel, fl in bench.read_set(real_data, name)
+        ]
+        choice = bench.set_substitutes(flights)
+        assert subs in choice and "anemometer=none" in choice
+        defn = apply_substitutes(get_definition("status"), choice)
+        assert [c["name"] for c in defn["inputs"]] == inputs
+        ok = [f for f in flights if all(c["stream"] in f[1] for c in defn["inputs"])]
+        assert bench.shared_inputs(defn, ok) == shared
