@@ -72,6 +72,9 @@ def add_selftest_parser(gap_subparsers: argparse._SubParsersAction) -> None:
         "--boot", metavar="N", default="10", help="bootstrap resamples of the attribution (default 10)"
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    from .cli_backend import add_backend_arguments
+
+    add_backend_arguments(p, "flights and the cases' diagnoses")
     p.set_defaults(func=selftest_command)
 
 
@@ -114,6 +117,8 @@ def selftest_command(args: argparse.Namespace) -> int:
         outside=_names(args.outside) or (),
         workers=_int(args.workers, "--workers"),
         n_boot=_int(args.boot, "--boot"),
+        backend=args.backend,
+        address=args.address,
     )
     from sim.vehicle import vehicle_presets
 

@@ -404,3 +404,68 @@ def test_structure_shared_by_the_reference_is_not_claimed():
     assert att.claims == []
     best = max((r for r in att.tried if r["step"] == 1), key=lambda r: r["z"])
     assert best["effect"] == "toy_drag" and best["reference_ratio"] > 0.5
+
+
+def _burst(flight, model, t, th, rotor):
+    """A change of ``sf_y`` confined to 10-14 s of each flight (2 of its 15 blocks), none of
+    ``sf_x`` (a channel of the candidate the effect does not reach in these flights)."""
+    on = ((t - t[0]) >= 10.0) & ((t - t[0]) < 14.0)
+    return {"sf_y": th["a"] * on * (1.0 + 0.5 * np.sin(2 * np.pi * 0.5 * t)), "sf_x": np.zeros(len(t))}
+
+
+TOY_BURST = Candidate(
+    "toy_burst", (ParamSpec("a", "m/s^2", 0.0, 1.0, (0.1, 0.5)),), ("sf_y", "sf_x"), _burst, _cfg, linear=True
+)
+
+
+def test_effect_confined_to_a_few_blocks_is_found_and_its_shrink_measured_where_it_acts(monkeypatch):
+    import eval.gap.attribute as at
+
+    fit, held, ref = _split([(TOY_BURST, {"a": 0.05}, None)], n_fit=1, n_held=1)
+    lib = [TOY_BURST, TOY_DRAG, TOY_LAG, TOY_MASS]
+    att = attribute(fit, held, None, reference=ref, candidates=lib, n_boot=5)
+    assert [c.effect for c in att.claims] == ["toy_burst"]
+    c = att.claims[0]
+    assert c.params["a"] == pytest.approx(0.05, rel=0.1)
+    # 400 samples at one noise sigma: z ~ sqrt(400) / 2 from the noise part of each block (less
+    # the reference flights' offset term), well above z_min
+    assert c.z > 5
+    # its signature is on sf_y alone (decided on the fit split): the shrink is measured there
+    assert att.shrink_channels == ["sf_y"]
+    after = subtract(held, att.claims, None)
+    sh = shrink(held, after, channels=att.shrink_channels, reference=ref)
+    assert sh["ratio"] < 0.3
+    # the spread of the blocks' dSSR counts the effect's own unevenness over the blocks: with it
+    # as the standard error, the same well-fitted effect stays below z_min
+    monkeypatch.setattr(at, "SE_METHOD", "bootstrap")
+    att_b = attribute(fit, held, None, reference=ref, candidates=lib, n_boot=5)
+    row = next(r for r in att_b.tried if r["effect"] == "toy_burst" and r["step"] == 1)
+    assert row["z"] < 4 < c.z
+
+
+def _gain(flight, model, t, th, rotor):
+    return {"sf_x": th["e"] * _sig(flight, "v", t)[:, 0]}
+
+
+TOY_GAIN = Candidate(
+    "toy_gain", (ParamSpec("e", "1", -0.5, 0.5, (0.05, 0.2)),), ("sf_x",), _gain, _cfg, linear=True
+)
+
+
+def test_claim_held_at_its_physical_bound_is_refused():
+    # a residual of the candidate's shape but twice its physical range: the fit stops at the
+    # bound (e = 0.5) where the unbounded fit would go to 1.0, and no effect is claimed
+    def outside(fl, t):
+        return {"sf_x": 1.0 * _sig(fl, "v", t)[:, 0]}
+
+    fit, held, ref = _split(outside=outside, n_fit=2, n_held=1)
+    att = attribute(fit, held, None, reference=ref, candidates=[TOY_GAIN, TOY_LAG], n_boot=0)
+    row = next(r for r in att.tried if r["effect"] == "toy_gain")
+    assert row["params"]["e"] == pytest.approx(0.5, abs=1e-6)
+    assert row["pinned"] == ["e"] and row["z"] > 4
+    assert not att.claims and att.unexplained
+    # inside its range the same candidate is claimed
+    fit, held, ref = _split([(TOY_GAIN, {"e": 0.1}, None)], n_fit=2, n_held=1)
+    att = attribute(fit, held, None, reference=ref, candidates=[TOY_GAIN, TOY_LAG], n_boot=0)
+    assert [c.effect for c in att.claims] == ["toy_gain"]
+    assert att.claims[0].params["e"] == pytest.approx(0.1, rel=0.1)

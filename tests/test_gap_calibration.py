@@ -177,20 +177,38 @@ def test_simulated_bias_given_back(sim_pair):
     # the bias is not read as drag or thrust
     assert m1.thrust_coefficient == pytest.approx(m0.thrust_coefficient, rel=0.002)
     assert np.allclose(m1.linear_drag, m0.linear_drag, atol=0.005)
-    # the kinematic channel replays the simulated mocap (position only) and shows the bias
+    # the kinematic channel replays the simulated mocap (position only); calibrated on each
+    # flight's own rest (the default), the turn-on bias and the added bias do not show, there
+    # or in the specific force
+    import dataclasses
+
+    from eval.gap.replay import at_rest_weight
+
     r0, r1 = replay(nominal, m0), replay(biased, m0)
     assert "imu_kinematic_z" in r0.channels, r0.skipped.get("imu_kinematic_z")
+    w = at_rest_weight(biased, m0)
+    assert np.all(w > 0.99), w  # the flights' biases differ by power-up (the 20 mg prior)
+    for ax in "xyz":
+        c0, c1 = r0.channels[f"imu_kinematic_{ax}"], r1.channels[f"imu_kinematic_{ax}"]
+        ok = c0.valid & c1.valid
+        assert abs(np.mean(c1.residual[ok] - c0.residual[ok])) < 0.01, ax
+        assert abs(np.mean(c0.residual[ok])) < 0.08, ax
+        s1 = r1.channels[f"specific_force_{ax}"]
+        assert abs(np.mean(s1.residual[s1.valid])) < 0.05, ax
+    # with the reference's bias applied to every flight (one unit, no recalibration at rest) the
+    # kinematic channel shows the added bias, and the unit's own turn-on bias is the reference's
+    m_unit = dataclasses.replace(m0, accel_bias_at_rest=False)
+    r0, r1 = replay(nominal, m_unit), replay(biased, m_unit)
     for i, ax in enumerate("xyz"):
         c0, c1 = r0.channels[f"imu_kinematic_{ax}"], r1.channels[f"imu_kinematic_{ax}"]
         ok = c0.valid & c1.valid
         assert np.mean(c1.residual[ok] - c0.residual[ok]) == pytest.approx(BIAS[i], abs=0.01)
-        assert np.mean(c0.residual[ok]) == pytest.approx(tb[i], abs=0.08)
-        # the specific force is calibrated on each flight's own rest: the bias does not show
-        s1 = r1.channels[f"specific_force_{ax}"]
-        assert abs(np.mean(s1.residual[s1.valid])) < 0.05, ax
-    # ... and the sensor candidate's signature says the same: its bias on imu_kinematic_* only
+        assert np.mean(c0.residual[ok]) + m_unit.accel_bias[i] == pytest.approx(tb[i], abs=0.08)
+    # ... and the sensor candidate's signature says the same
     from eval.gap.candidates import CANDIDATES
 
     th = {f"accel_bias_{a}": float(v) for a, v in zip("xyz", BIAS, strict=True)}
+    d = CANDIDATES["imu_scale_bias"].delta(biased, m_unit, biased["imu"].t, th, None)
+    assert np.allclose(d["imu_kinematic_x"], BIAS[0])
     d = CANDIDATES["imu_scale_bias"].delta(biased, m0, biased["imu"].t, th, None)
-    assert np.allclose(d["imu_kinematic_x"], BIAS[0]) and np.all(np.abs(d["specific_force_z"]) < 0.01)
+    assert np.all(np.abs(d["imu_kinematic_x"]) < 0.01) and np.all(np.abs(d["specific_force_z"]) < 0.01)

@@ -118,7 +118,7 @@ def test_registered_with_physical_ranges_and_config_round_trip(tmp_path):
     for name, theta in (("wind", WIND), ("payload_pendulum", PAYLOAD), ("overhead_downwash", DOWNWASH)):
         cand = CANDIDATES[name]
         extra = ANEMOMETER_CHANNELS if name == "wind" else ()
-        assert cand.channels == (*_air.FORCE_CHANNELS, *extra) and not cand.linear
+        assert cand.channels == (*_air.FORCE_CHANNELS, _air.NORM_CHANNEL, *extra) and not cand.linear
         for p in cand.params:
             assert p.lo <= p.selftest[0] <= p.selftest[1] <= p.hi and p.lo <= p.initial <= p.hi
         frag = cand.sim_config(theta, None)
@@ -232,7 +232,15 @@ def test_wind_anemometer_signature_recovers_the_wind_and_beats_a_gain_offset(win
     bare = flight.without("anemometer")
     assert cand.needs(bare) is None
     tf = result.channels["specific_force_x"].t
-    assert set(cand.delta(bare, m, tf, WIND, None)) == set(_air.FORCE_CHANNELS)
+    d = cand.delta(bare, m, tf, WIND, None)
+    assert set(d) == {*_air.FORCE_CHANNELS, _air.NORM_CHANNEL}
+    # the magnitude changes by the projection of the change on the specific force (first order)
+    from eval.gap.replay import predicted_specific_force
+
+    f = np.asarray(predicted_specific_force(bare, m, tf))
+    df = np.stack([d[k] for k in _air.FORCE_CHANNELS], axis=1)
+    proj = np.sum(f * df, axis=1) / np.linalg.norm(f, axis=1)
+    assert np.allclose(d[_air.NORM_CHANNEL], proj, atol=1e-3 + 0.05 * np.abs(df).max())
 
 
 # ------------------------------------------------------------------ payload

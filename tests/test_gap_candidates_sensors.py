@@ -227,8 +227,20 @@ def test_imu_scale_bias_recovered(candidates, nominal, model):
     flight = fly_one(_generate_config(cand.sim_config(theta, None)), 0)
     got = flight.metadata["effects"]["imu_scale_bias"]["params"]
     assert got["gyro_scale"] == [theta[f"gyro_scale_{a}"] for a in "xyz"]
-    fitted, channels = _fit(cand, flight, nominal, model)
+    # the same unit as the reference flight (same seed: the same turn-on biases), its biases
+    # taken from the reference rather than recalibrated on each flight at rest: all are seen
+    import dataclasses
+
+    same_unit = dataclasses.replace(model, accel_bias_at_rest=False)
+    fitted, channels = _fit(cand, flight, nominal, same_unit)
     assert {"imu_kinematic_z", "gyro_kinematic_x", "specific_force_z"} <= set(channels)
+    _check(fitted, theta)
+    # calibrated at rest per flight (the default: a turn-on bias per power-up), a constant bias
+    # is absorbed with the turn-on bias and only the gyro scale factors are left to fit
+    d = cand.delta(flight, model, flight["imu"].t, theta, None)
+    assert np.all(np.abs(d["imu_kinematic_x"]) < 0.01 * abs(theta["accel_bias_x"]))
+    free = [f"gyro_scale_{a}" for a in "xyz"]
+    fitted, _ = _fit(cand, flight, nominal, model, free=free)
     _check(fitted, theta)
 
 

@@ -161,3 +161,20 @@ def test_killed_worker_leaves_no_partial_file_and_rerun_completes(ray_instance, 
     generate(ref, cfg, workers=1, progress=False)
     for fid in ds.ids():
         assert sha256_file(ds.path(fid)) == sha256_file(Dataset.open(ref).path(fid)), fid
+
+
+def test_gap_selftest_on_ray_gives_the_local_cases(ray_instance, tmp_path):
+    """The selftest's flights and its cases' diagnoses as Ray tasks: the same cases, parameters and
+    scores as in this process."""
+    from eval.gap.selftest import SelftestConfig, run_selftest
+
+    small = dict(
+        candidates=("com_offset",), flights=1, duration=5.0, controls=1, outside=(), n_boot=0, workers=2
+    )
+    local = run_selftest(tmp_path / "local", SelftestConfig(**small, backend="local"), progress=False)
+    remote = run_selftest(tmp_path / "ray", SelftestConfig(**small, backend="ray"), progress=False)
+    assert len(local["cases"]) == 2
+    # as JSON text: a confidence without bootstrap resamples is NaN, which equals nothing
+    assert json.dumps(remote["cases"], sort_keys=True) == json.dumps(local["cases"], sort_keys=True)
+    for key in ("top1_accuracy", "param_error_median", "shrink_median", "control_false_claims"):
+        assert remote[key] == local[key], key

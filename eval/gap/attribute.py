@@ -56,9 +56,14 @@ delta is zero there). Candidates are ranked by ``dSSR`` (a channel a candidate w
 against it). Two shares are reported over the *evaluation channels* ``E``: the gap's channels
 (``channels`` argument, e.g. the localised ones; default: the channels some usable candidate acts
 on whose fit-split residual departs from its noise -- excess energy ``sum (y^2 - 1)`` at least
-``gap_z`` = 3 standard errors over ``block_s`` blocks -- or all of them when none does), plus the
-channels of the effects already claimed and of the step's best candidate (one set per step, so
-every candidate of a step shares the denominators and ranks the same by them as by ``dSSR``):
+``gap_z`` = 3 standard errors over ``block_s`` blocks, the standard error that of the reference
+flights' blocks (nominal flights: the null), else of the fit split's own -- or all of them when
+none does), plus the *signature channels* of the effects already claimed and of the step's best
+candidate: those of its channels where its fit on the fit split gains at least
+``SIGNATURE_FRACTION`` (5 %) of its total gain (a candidate's channel it does not act on in these
+flights, e.g. the accelerometer channels of ``imu_scale_bias`` where the biases are calibrated at
+rest, adds only noise to the denominators). One set per step, so every candidate of a step shares
+the denominators and ranks the same by them as by ``dSSR``:
 
 * ``heldout_explained = dSSR / SSR_E(y)``: the issue's share of the held-out residual energy,
   ``1 - SSR(residual - delta) / SSR(residual)`` (noise included, so it stays below 1 - noise share);
@@ -66,15 +71,22 @@ every candidate of a step shares the denominators and ranks the same by them as 
   above its noise floor (``N_E`` the number of compared elements: each has unit noise variance);
   it can exceed 1 by noise, or where the noise is overestimated.
 
-Significance: ``z = dSSR / se``, ``se`` the bootstrap standard error of the held-out ``dSSR`` over
-blocks of ``block_s`` seconds (``sqrt(n_b) std(dSSR_b)``), or over held-out flights when there are
-three or more and that is larger; plus the variance flight-to-flight offsets of the residual add,
-``4 sum_{f,c} var_c (sum_t d_{f,c,t})^2``, with ``var_c`` the variance over flights of the
-per-flight mean weighted residual of channel ``c`` -- the larger of the reference flights' and the
-fit split's after the candidate's fit (a constant delta fitted on the fit flights' offsets is not
-an effect). Under noise alone the fitted delta is independent of the held-out noise, so
-``E[dSSR] = -sum d^2 <= 0`` and ``z`` is about standard normal below zero: ``z_min = 4`` passes
-with probability ~3e-5 per candidate tried.
+Significance: ``z = dSSR / se``. With ``y = d + e`` (``e`` the held-out residual left after the
+delta), ``dSSR = sum d^2 + 2 sum d e``: its random part is ``2 sum d e``, and ``se`` is the
+block-robust standard error of that part, ``sqrt(n_b) std_b(2 sum_{t in b} d e)`` over blocks of
+``block_s`` seconds (``SE_METHOD = "noise"``; its mean over the blocks is a bias of the fitted
+delta, not noise: a delta built on a noisy prediction, as a clock shift of the mocap-derived
+channels, is anti-correlated with what it leaves). The spread of the blocks' dSSR itself
+(``sqrt(n_b) std(dSSR_b)``, ``SE_METHOD = "bootstrap"``) would also count how unevenly the effect
+spreads over the blocks: an effect confined to a few blocks (a wake over a span, the near-floor
+flow at takeoff and landing, yaw bursts) reached z ~ 2 however well it was fitted. Over held-out
+flights instead when there are three or more and that is larger; plus the variance flight-to-flight
+offsets of the residual add, ``4 sum_{f,c} var_c (sum_t d_{f,c,t})^2``, with ``var_c`` the variance
+over flights of the per-flight mean weighted residual of channel ``c`` -- the larger of the
+reference flights' and the fit split's after the candidate's fit (a constant delta fitted on the
+fit flights' offsets is not an effect). Under noise alone the fitted delta is independent of the
+held-out noise, so ``E[dSSR] = -sum d^2 <= 0`` and ``z`` is about standard normal below zero:
+``z_min = 4`` passes with probability ~3e-5 per candidate tried.
 
 Forward selection and claims
 ----------------------------
@@ -85,7 +97,12 @@ and its step's share of the (original) gap energy ``>= min_share``, and -- with 
 -- its fitted delta improves the *reference* residual by less than ``max_reference_ratio`` (0.5)
 of what it improves the held-out one, per compared element (``reference_ratio`` in ``tried``): a
 structure the nominal flights share (a timing or filter mismatch of the nominal model itself) is
-not a gap of the diagnosed flights. Else the selection stops (and after ``max_effects``).
+not a gap of the diagnosed flights; and -- a linear candidate -- its fit is not held at a bound
+of its physical range that the unbounded fit would cross by more than two standard errors while
+gaining more than ``PINNED_GAIN`` (10 %) more on the fit split (:func:`_pinned`, ``pinned`` in
+``tried``: the residual is then not of the candidate's shape, e.g. an anemometer gain
+error of -50 % and offsets of 1 m/s fitted to a turbulent wind). Else the selection stops (and after
+``max_effects``).
 ``unexplained`` is True when nothing is claimed or the claims together
 explain less than ``unexplained_below`` of the gap energy. The thresholds are calibrated on
 synthetic noise (``tests/test_gap_attribute.py``: white and coloured noise with flight offsets,
@@ -111,7 +128,11 @@ Shrink
 :func:`subtract` moves the claims' fitted deltas into the prediction (``predicted + delta``, so
 ``residual = measured - predicted - delta``; band-power claims instead scale the residual's band
 part per window so its power drops by the delta's, i.e. the *measured* side is adjusted);
-:func:`shrink` compares the held-out residual before and after (metric in its docstring).
+:func:`shrink` compares the held-out residual before and after (metric in its docstring), over
+the claims' *signature channels* (:attr:`Attribution.shrink_channels`,
+:func:`signature_channels`): those where subtracting a claim's fitted delta lowers the fit
+split's weighted residual energy by at least ``SIGNATURE_FRACTION`` (5 %) of the claim's total
+drop, decided on the fit split alone.
 """
 
 from __future__ import annotations
@@ -139,6 +160,7 @@ __all__ = [
     "attribute",
     "channel_noise",
     "shrink",
+    "signature_channels",
     "subtract",
 ]
 
@@ -152,6 +174,7 @@ GAP_Z = 3.0
 MAX_REFERENCE_RATIO = 0.5
 NFEV = 40  # function evaluations of one nonlinear fit (bootstrap refits: BOOT_NFEV from the fit)
 BOOT_NFEV = 8
+SIGNATURE_FRACTION = 0.05  # a signature channel's share of a claim's fit-split energy drop
 
 
 # --------------------------------------------------------------------------------------------
@@ -214,6 +237,9 @@ class Attribution:
     heldout_explained: float = 0.0  # the same of the residual energy (noise included)
     thresholds: dict[str, float] = field(default_factory=dict)
     gap_channels: list[str] = field(default_factory=list)  # the evaluation channels (docstring)
+    # the claims' signature channels, decided on the fit split (:func:`signature_channels`): the
+    # channels the shrink is measured over
+    shrink_channels: list[str] = field(default_factory=list)
 
     def to_summary(self, extra: bool = False) -> list[dict]:
         """summary.json ``attribution``: one entry per claim, ranked, keys ``effect, params,
@@ -415,21 +441,44 @@ def _build_series(
     return out
 
 
-def _departing_keys(
-    fit: Sequence[ReplayResult], fser: Mapping[tuple[int, str], _Series], block_s: float, z_min: float
-) -> list[str]:
-    """The channel keys whose fit-split residual departs from its noise: the excess energy
-    ``sum (y^2 - 1)`` over the fit flights in units of its standard error over ``block_s`` blocks
-    (``sqrt(n_b) std``) at least ``z_min``."""
+def _block_excess(
+    results: Sequence[ReplayResult], series: Mapping[tuple[int, str], _Series], block_s: float
+) -> dict[str, np.ndarray]:
+    """Per channel key: the excess energy ``sum (y^2 - 1)`` of every ``block_s`` block of every
+    flight."""
     per: dict[str, list[np.ndarray]] = {}
-    for (i, key), s in fser.items():
-        bk = np.floor((s.te - fit[i].flight.t_start) / block_s).astype(int)
+    for (i, key), s in series.items():
+        bk = np.floor((s.te - results[i].flight.t_start) / block_s).astype(int)
         _, inv = np.unique(bk, return_inverse=True)
         per.setdefault(key, []).append(np.bincount(inv, weights=s.y**2 - 1.0))
+    return {k: np.concatenate(v) for k, v in per.items()}
+
+
+def _departing_keys(
+    fit: Sequence[ReplayResult],
+    fser: Mapping[tuple[int, str], _Series],
+    block_s: float,
+    z_min: float,
+    reference: Sequence[ReplayResult] = (),
+    rser: Mapping[tuple[int, str], _Series] | None = None,
+) -> list[str]:
+    """The channel keys whose fit-split residual departs from its noise: the excess energy
+    ``sum (y^2 - 1)`` over the fit flights in units of its standard error over ``block_s`` blocks,
+    at least ``z_min``. The standard error is that of nominal flights: ``sqrt(n_b) sd_ref``, with
+    ``sd_ref`` the spread of the block excess energy of the reference flights (at least 5 blocks),
+    else ``sqrt(n_b) std`` of the fit split's own blocks (which also counts how unevenly a gap
+    spreads over the blocks: a gap confined to a few blocks is then hardly seen)."""
+    ref = _block_excess(reference, rser, block_s) if reference and rser else {}
     out = []
-    for key, parts in per.items():
-        e = np.concatenate(parts)
-        if len(e) > 1 and np.std(e) > 0 and e.sum() / (np.sqrt(len(e)) * np.std(e, ddof=1)) >= z_min:
+    for key, e in _block_excess(fit, fser, block_s).items():
+        er = ref.get(key)
+        if er is not None and len(er) >= 5 and np.std(er) > 0:
+            sd = float(np.std(er, ddof=1))
+        elif len(e) > 1 and np.std(e) > 0:
+            sd = float(np.std(e, ddof=1))
+        else:
+            continue
+        if e.sum() / (np.sqrt(len(e)) * sd) >= z_min:
             out.append(key)
     return out
 
@@ -459,6 +508,7 @@ class _Entry:
     fit_groups: dict[int, list[list[_Series]]]
     held_groups: dict[int, list[list[_Series]]]
     basis_fit: dict[int, np.ndarray] | None = None  # linear: id(series) -> (n, p), and offset
+    sig_keys: list[str] | None = None  # the keys its last fit acts on (fit split; module docstring)
     basis_held: dict[int, np.ndarray] | None = None
 
     @property
@@ -662,6 +712,8 @@ class _Score:
     per_block: np.ndarray
     per_flight: np.ndarray
     offset_var: float = 0.0  # variance of dSSR from flight-to-flight offsets of the residual
+    # per block, the noise part of dSSR: 2 sum d (y - d), the residual left after the delta
+    per_block_noise: np.ndarray | None = None
 
 
 def _score(
@@ -675,6 +727,7 @@ def _score(
 ) -> _Score:
     per_key: dict[str, float] = {}
     pb = np.zeros(n_blocks)
+    pn = np.zeros(n_blocks)
     pf = np.zeros(n_flights)
     dsum: dict[tuple[int, str], float] = {}
     for s in series:
@@ -685,18 +738,28 @@ def _score(
         g = dd * (2.0 * yy - dd)
         per_key[s.key] = per_key.get(s.key, 0.0) + float(g.sum())
         np.add.at(pb, blocks[id(s)], g)
+        np.add.at(pn, blocks[id(s)], 2.0 * dd * (yy - dd))
         pf[s.flight] += float(g.sum())
         dsum[(s.flight, s.key)] = dsum.get((s.flight, s.key), 0.0) + float(dd.sum())
     ov = 0.0
     if offset_var:
         ov = 4.0 * sum(offset_var.get(k, 0.0) * v * v for (_, k), v in dsum.items())
-    return _Score(float(sum(per_key.values())), per_key, pb, pf, ov)
+    return _Score(float(sum(per_key.values())), per_key, pb, pf, ov, pn)
+
+
+#: how the held-out dSSR's standard error is estimated over blocks (module docstring,
+#: "Significance"): "noise" (default) from the noise part of each block, "bootstrap" the spread of
+#: the blocks' dSSR (which also counts how unevenly the effect itself spreads over the blocks)
+SE_METHOD = "noise"
 
 
 def _se(sc: _Score) -> float:
     """Standard error of the held-out dSSR (module docstring, "Significance")."""
     pb = sc.per_block
-    se = float(np.sqrt(len(pb)) * np.std(pb, ddof=1)) if len(pb) > 1 else np.inf
+    if SE_METHOD == "noise" and sc.per_block_noise is not None and len(pb) > 1:
+        se = float(np.sqrt(len(pb)) * np.std(sc.per_block_noise, ddof=1))
+    else:
+        se = float(np.sqrt(len(pb)) * np.std(pb, ddof=1)) if len(pb) > 1 else np.inf
     pf = sc.per_flight
     if len(pf) >= 3:
         se = max(se, float(np.sqrt(len(pf)) * np.std(pf, ddof=1)))
@@ -727,6 +790,52 @@ def _reference_ratio(
     gain = sum(float(np.sum(d[id(s)] * (2.0 * s.y - d[id(s)]))) for s in ss if id(s) in d)
     n_r = sum(len(s.y) for s in ss)
     return (gain / n_r) / (sc.dssr / n_h)
+
+
+#: refuse a claim whose fit is held by its physical bounds (:func:`_pinned`): when the unbounded
+#: fit would gain more than ``PINNED_GAIN`` of the bounded fit's gain on the fit split
+REJECT_PINNED = True
+PINNED_GAIN = 0.1
+
+
+def _pinned(e: _Entry, y_fit, units, fit, model, theta: np.ndarray) -> list[str]:
+    """The parameters of a linear candidate's fit held at a bound of their physical range
+    (:class:`ParamSpec` ``lo``/``hi``) that the unbounded least squares carries beyond it by more
+    than two of its standard errors (the weighted residual has unit noise variance, so the
+    covariance is the inverse of the normal matrix), where the unbounded fit also gains more than
+    ``PINNED_GAIN`` (10 %) of the bounded fit's gain on the fit split: the candidate is stretched
+    to its limit there, and the residual is not of its shape (a gain error of -50 %, an offset of
+    1 m/s). A parameter
+    without a signature in these flights (a bias the calibration at rest absorbs) has a huge
+    standard error and is not counted; nor is a nonlinear candidate's (empty list)."""
+    if not e.linear() or e.basis_fit is None:
+        return []
+    G, g = _Fitter(e, fit, model, y_fit, units)._gram()
+    M, v = G.sum(axis=0), g.sum(axis=0)
+    tr = float(np.trace(M))
+    if not tr > 0:
+        return []
+    Mr = M + np.eye(len(v)) * 1e-12 * tr
+    try:
+        free = np.linalg.solve(Mr, v)
+        se = np.sqrt(np.maximum(np.diag(np.linalg.inv(Mr)), 0.0))
+    except np.linalg.LinAlgError:
+        return []
+    # the bounds must matter: the unbounded fit gains materially more on the fit split
+    x = np.asarray(theta, float)
+    gain_bounded = 2.0 * x @ v - x @ M @ x
+    gain_free = 2.0 * free @ v - free @ M @ free
+    if not gain_free - gain_bounded > PINNED_GAIN * max(gain_bounded, 0.0):
+        return []
+    lo, hi = e.cand.bounds()
+    span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
+    out = []
+    for j, p in enumerate(e.cand.params):
+        at_lo = theta[j] <= lo[j] + 1e-6 * span[j] and free[j] < lo[j] - 2.0 * se[j]
+        at_hi = theta[j] >= hi[j] - 1e-6 * span[j] and free[j] > hi[j] + 2.0 * se[j]
+        if at_lo or at_hi:
+            out.append(p.name)
+    return out
 
 
 def _decided(win: Mapping[str, float], other: Mapping[str, float]) -> list[str]:
@@ -871,7 +980,7 @@ def attribute(
     if channels is not None:
         gap_keys = [k for k in channels if k in held_keys]
     else:
-        gap_keys = [k for k in _departing_keys(fit, fser, block_s, gap_z) if k in held_keys]
+        gap_keys = [k for k in _departing_keys(fit, fser, block_s, gap_z, reference, rser) if k in held_keys]
         gap_keys = gap_keys or [k for k in keymap if k in held_keys]
 
     # bootstrap units on the fit split, blocks on the held-out split
@@ -924,8 +1033,11 @@ def attribute(
     for s in fser.values():
         ssr0_fit[s.key] = ssr0_fit.get(s.key, 0.0) + float(np.sum(s.y**2))
 
+    def own(e: _Entry) -> list[str]:
+        return list(e.sig_keys or e.keys)
+
     def eval_set(e: _Entry, claimed: Sequence[_Entry]) -> list[str]:
-        ks = list(dict.fromkeys(list(gap_keys) + list(e.keys) + [k for c in claimed for k in c.keys]))
+        ks = list(dict.fromkeys(list(gap_keys) + own(e) + [k for c in claimed for k in own(c)]))
         return [k for k in ks if k in ssr0]
 
     total_steps = len(entries)
@@ -960,11 +1072,14 @@ def attribute(
                 skipped.setdefault(f"{e.cand.name}.initial_theta", f"not used: {exc}")
         th = f.fit(None, _starts(e.cand, 1 if e.linear() else n_starts, hint))
         dfit = _deltas(e, fit, model, th, "fit")
-        fit_gain = sum(
-            float(np.sum(dfit[id(s)] * (2 * y_fit[id(s)] - dfit[id(s)])))
-            for s in e.fit_series
-            if id(s) in dfit
-        )
+        per_key: dict[str, float] = {}
+        for s in e.fit_series:
+            if id(s) in dfit:
+                g = float(np.sum(dfit[id(s)] * (2 * y_fit[id(s)] - dfit[id(s)])))
+                per_key[s.key] = per_key.get(s.key, 0.0) + g
+        fit_gain = sum(per_key.values())
+        pos = sum(max(g, 0.0) for g in per_key.values())
+        e.sig_keys = [k for k in e.keys if pos > 0 and per_key.get(k, 0.0) >= SIGNATURE_FRACTION * pos]
         # flight-to-flight offsets: the larger of the reference's and the fit leftover's
         left = {(s.flight, s.key): s for s in e.fit_series}
         ov = dict(ref_ov)
@@ -1033,11 +1148,14 @@ def attribute(
         step_share = row["heldout_share"]
         ref_ratio = _reference_ratio(best_e, best_th, best_sc, reference, rser, model)
         row["reference_ratio"] = ref_ratio
+        pinned = _pinned(best_e, y_fit, units, fit, model, best_th) if REJECT_PINNED else []
+        row["pinned"] = pinned
         if not (
             row["z"] >= z_min
             and step_expl >= min_explained
             and step_share >= min_share
             and not ref_ratio >= max_reference_ratio
+            and not pinned
         ):
             break
         # runner-up: the best entry of another effect
@@ -1121,13 +1239,14 @@ def attribute(
                 if k in ydict:
                     ydict[k] = ydict[k] - v
     ks = list(
-        dict.fromkeys([k for k in gap_keys if k in ssr0] + [k for c in claimed_entries for k in c.keys])
+        dict.fromkeys([k for k in gap_keys if k in ssr0] + [k for c in claimed_entries for k in own(c)])
     )
     ks = ks or list(ssr0)
     den = sum(ssr0[k] for k in ks)
     gap = den - sum(nel[k] for k in ks)
     gshare = gap_claimed / gap if gap > 0 else 0.0
     unexplained = (not claims) or gshare < unexplained_below
+    sig_chans = signature_channels(fit, claims, model, reference=reference) if claims else []
     return Attribution(
         claims=claims,
         unexplained=bool(unexplained),
@@ -1139,6 +1258,7 @@ def attribute(
         heldout_explained=float(gap_claimed / den) if den > 0 and claims else 0.0,
         thresholds=thresholds,
         gap_channels=list(ks),
+        shrink_channels=sig_chans,
     )
 
 
@@ -1194,6 +1314,50 @@ def subtract(results: Sequence[ReplayResult], claims: Sequence[Claim], model: An
                             c.channel, c.unit, c.t, _scale_band(c, dv, spec), c.predicted, c.valid
                         )
         out.append(ReplayResult(r.name, r.flight, chans, dict(r.skipped)))
+    return out
+
+
+def signature_channels(
+    fit: Sequence[ReplayResult],
+    claims: Sequence[Claim],
+    model: Any,
+    *,
+    reference: Sequence[ReplayResult] = (),
+    min_fraction: float = SIGNATURE_FRACTION,
+) -> list[str]:
+    """The channels where the claims' signatures lie, decided on the *fit* split (the held-out
+    split is not looked at): for each claim in turn (the earlier claims' deltas subtracted first,
+    :func:`subtract`), the drop of the noise-weighted residual energy ``sum (r / sigma_c)^2`` of
+    each of its raw channels when its fitted delta is subtracted (``sigma_c`` as in
+    :func:`channel_noise`); a channel is kept when its drop is at least ``min_fraction`` of the
+    claim's total positive drop. A channel the effect acts on only weakly (a mass change seen in
+    the in-plane drag), or where the fitted delta does not help, is left out, so that the shrink
+    (:func:`shrink`) is measured where the claimed effect is and not diluted by nominal misfit in
+    channels it cannot explain. Union over the claims, in order."""
+    out: list[str] = []
+    cur = list(fit)
+    for cl in claims:
+        cand = _claim_candidate(cl)
+        nxt = subtract(cur, [cl], model)
+        chans = [ch for ch in cand.channels if any(ch in r.channels for r in cur)]
+        sig = {k: v["sigma"] for k, v in channel_noise(reference, cur, chans).items()}
+        gains: dict[str, float] = {}
+        for ch in chans:
+            s = sig.get(ch, float("nan"))
+            if not (np.isfinite(s) and s > 0):
+                continue
+            g = 0.0
+            for a, b in zip(cur, nxt, strict=True):
+                ca, cb = a.channels.get(ch), b.channels.get(ch)
+                if ca is None or cb is None:
+                    continue
+                v = ca.valid & cb.valid
+                g += float(np.sum((ca.residual[v] / s) ** 2) - np.sum((cb.residual[v] / s) ** 2))
+            gains[ch] = g
+        total = sum(max(g, 0.0) for g in gains.values())
+        if total > 0:
+            out += [ch for ch, g in gains.items() if g >= min_fraction * total and ch not in out]
+        cur = nxt
     return out
 
 

@@ -6,7 +6,8 @@ flight's motion-capture state (position and attitude of ``mocap``; no other onbo
 that an error of that sensor shows in its own channel and nowhere else:
 
 * ``gyro_kinematic_x/y/z`` (rad/s, body FRD): ``imu.gyro`` against the body rate of the mocap
-  attitude, :math:`\omega = 2\,\mathrm{vec}(q^{*} \otimes \dot q)` (Hamilton, body -> NED:
+  attitude plus the flight's gyro bias calibrated at rest (:func:`eval.gap.replay.gyro_bias_of`),
+  :math:`\omega = 2\,\mathrm{vec}(q^{*} \otimes \dot q)` (Hamilton, body -> NED:
   :math:`\dot q = \tfrac12 q \otimes (0, \omega)`), :math:`\dot q` the Savitzky-Golay derivative
   (quadratic, 0.1 s) of the sign-continuous quaternions on the mocap clock, interpolated to the
   IMU clock (:func:`mocap_body_rate`).
@@ -57,7 +58,17 @@ from flightlog.pressure_altitude import (
     pressure_from_altitude,
 )
 
-from .replay import Channel, FlightMemo, _continuous, _derivative, _has, _tkey, phases_of, register_channel
+from .replay import (
+    Channel,
+    FlightMemo,
+    _continuous,
+    _derivative,
+    _has,
+    _tkey,
+    gyro_bias_of,
+    phases_of,
+    register_channel,
+)
 
 __all__ = [
     "ANEMOMETER_CHANNELS",
@@ -159,7 +170,9 @@ def _gyro_channel(axis: int) -> Channel:
         GYRO_CHANNELS[axis],
         "rad/s",
         measured,
-        lambda flight, model, t: gyro_kinematic(flight, t)[:, axis],
+        # plus the flight's gyro bias calibrated at rest (a nuisance of each power-up:
+        # eval.gap.replay.gyro_bias_of)
+        lambda flight, model, t: gyro_kinematic(flight, t)[:, axis] + gyro_bias_of(flight, model)[axis],
         _gyro_needs,
         needs_model=False,
         description="gyro against the body rate of the mocap attitude",

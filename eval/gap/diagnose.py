@@ -720,10 +720,13 @@ def diagnose(
     stage("shrink")
     if attribution is not None:
         after = mod.subtract(ho_r, attribution.claims, model)
-        # the gap's channels (eval.gap.attribute.Attribution.gap_channels), not every candidate's
-        chans = list(getattr(attribution, "gap_channels", None) or attribution.channels) or (
-            list(loc.channels) if loc is not None else None
-        )
+        # the claims' signature channels (Attribution.shrink_channels, decided on the fit split),
+        # else the gap's channels (Attribution.gap_channels), not every candidate's
+        chans = list(
+            getattr(attribution, "shrink_channels", None)
+            or getattr(attribution, "gap_channels", None)
+            or attribution.channels
+        ) or (list(loc.channels) if loc is not None else None)
         shrink = dict(mod.shrink(ho_r, after, channels=chans, reference=ref_r))
     elif mod is not None and ho_r:
         # nothing attributed (no nominal model): the held-out gap as it stands, nothing subtracted

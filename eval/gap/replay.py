@@ -64,8 +64,21 @@ flight with a floor segment ``b = accel_bias + w (b_rest - accel_bias)``, ``w = 
 se^2)`` per axis (:func:`accel_bias_of`): its own value where biases differ between power-ups
 (the simulator draws them per flight), the shared value where the flights of one unit agree
 within their error. ``accel_bias_at_rest = False`` applies ``accel_bias`` to every flight. The
-``imu_kinematic_*`` channels (the sensor against the mocap) are not calibrated: a sensor error
-stays visible there.
+same ``b`` is added to the prediction of ``specific_force_norm`` (``|(0, 0, -thrust) + b|``) and
+of the ``imu_kinematic_*`` channels (the sensor against the mocap): a turn-on bias is a nuisance of
+each power-up, which left in those channels would make every flight depart from the reference
+flights by its own draw; a constant bias of the unit stays visible there in the share ``1 - w``
+(all of it where the reference flights agree, ``tau`` = 0, or with ``accel_bias_at_rest = False``).
+
+Gyro bias
+---------
+The gyro reads the body rate plus a bias with a turn-on part too (0.5 deg/s per axis in the
+simulator's IMU model, PX4 SITL's ADIS16448): at rest it reads the bias alone
+(:func:`at_rest_gyro_bias_se`, the same samples at rest). :func:`fit_nominal` keeps the fit
+flights' mean (``gyro_bias``) and, with three or more at rest, their spread less the standard
+error (``gyro_bias_between``, else the prior :data:`GYRO_TURN_ON_SIGMA`); the channels
+``gyro_kinematic_*`` (:mod:`eval.gap.channels_sensor`) add :func:`gyro_bias_of` to the mocap
+body rate, weighted per flight as the accelerometer's bias is.
 
 The measured specific force is ``imu.accel`` where the log has it, else ``R^T (a - g)`` with ``a``
 the NED acceleration of ``mocap`` (its ``acceleration``, else the Savitzky-Golay derivative of its
@@ -110,6 +123,9 @@ GRAVITY = 9.80665
 #: prior flight-to-flight (turn-on) spread of an accelerometer bias, m/s^2 per axis: 20 mg, the
 #: simulator's IMU model (``sim.sensors.imu.ImuParams.accel_turn_on_sigma``, PX4 SITL's ADIS16448)
 TURN_ON_SIGMA = 20e-3 * 9.8
+#: the same of a gyro bias, rad/s per axis: 0.5 deg/s (``sim.sensors.imu.ImuParams.gyro_turn_on_sigma``,
+#: PX4 SITL's ADIS16448)
+GYRO_TURN_ON_SIGMA = 0.5 * np.pi / 180.0
 
 
 # --------------------------------------------------------------------------------------------
@@ -131,6 +147,10 @@ class NominalModel:
     accel_bias_between: tuple[float, float, float] = (TURN_ON_SIGMA,) * 3
     per_flight_accel_bias: list[list[float]] = field(default_factory=list)
     accel_bias_source: list[str] = field(default_factory=list)  # per fit flight: how it was found
+    # the gyro's bias (rad/s, body FRD), calibrated at rest like the accelerometer's (module
+    # docstring "Gyro bias"): the mean over the fit flights at rest, and the spread between them
+    gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gyro_bias_between: tuple[float, float, float] = (GYRO_TURN_ON_SIGMA,) * 3
     motor_share: tuple[float, ...] = ()
     gravity: float = GRAVITY
     vehicle: str | None = None
@@ -158,6 +178,8 @@ class NominalModel:
             "accel_bias_between": list(self.accel_bias_between),
             "per_flight_accel_bias": [list(b) for b in self.per_flight_accel_bias],
             "accel_bias_source": list(self.accel_bias_source),
+            "gyro_bias": list(self.gyro_bias),
+            "gyro_bias_between": list(self.gyro_bias_between),
             "motor_share": list(self.motor_share),
             "mass": self.mass,
             "parasitic_drag": self.drag_params is not None,
@@ -318,20 +340,13 @@ def acceleration_ned(flight: Flight) -> tuple[np.ndarray, np.ndarray] | None:
     return None
 
 
-def at_rest_accel_bias_se(
-    flight: Flight,
-    gravity: float = GRAVITY,
-    edge_s: float = 0.5,
-    min_s: float = 0.5,
-    max_speed: float = 0.05,
+def _at_rest_se(
+    flight: Flight, field: str, gravity: float | None, edge_s: float, min_s: float, max_speed: float
 ) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(bias, se)``: the accelerometer bias (3,) FRD m/s^2 of this flight from its samples at
-    rest on the floor, and its standard error (from 0.25 s block means):
-    the mean of ``imu.accel - R^T (0, 0, -g)`` over the ``floor`` phase less ``edge_s`` at each end
-    of every floor run (touchdown, liftoff), where the mocap speed is below ``max_speed`` (when
-    the log has a mocap position or velocity); None with less than ``min_s`` seconds of such
-    samples, or without ``imu.accel`` or a full attitude (module docstring)."""
-    if not _has(flight, "imu.accel"):
+    """``(mean, se)`` of ``imu.<field>`` less what it reads at rest (``R^T (0, 0, -g)`` for the
+    accelerometer, ``gravity`` given; zero rate for the gyro, ``gravity`` None) over the samples at
+    rest on the floor (:func:`at_rest_accel_bias_se`), the standard error from 0.25 s block means."""
+    if not _has(flight, f"imu.{field}"):
         return None
 
     def compute():
@@ -350,8 +365,9 @@ def at_rest_accel_bias_se(
         dt = float(np.median(np.diff(t)))
         if rest.sum() * dt < min_s:
             return None
-        g_body = rotate_to_body(q[rest], np.tile([0.0, 0.0, -gravity], (int(rest.sum()), 1)))
-        e = np.asarray(imu.fields["accel"], float)[rest] - g_body
+        e = np.asarray(imu.fields[field], float)[rest]
+        if gravity is not None:
+            e = e - rotate_to_body(q[rest], np.tile([0.0, 0.0, -gravity], (int(rest.sum()), 1)))
         # standard error from the means of 0.25 s blocks (idle-motor vibration is not white)
         nb = max(1, int(round(0.25 / dt)))
         m = (len(e) // nb) * nb
@@ -359,7 +375,58 @@ def at_rest_accel_bias_se(
         se = blocks.std(axis=0, ddof=1) / np.sqrt(len(blocks)) if len(blocks) > 1 else np.full(3, np.inf)
         return np.mean(e, axis=0), se
 
-    return _memo(flight, ("rest_bias", gravity, edge_s, min_s, max_speed), compute)
+    return _memo(flight, ("rest_bias", field, gravity, edge_s, min_s, max_speed), compute)
+
+
+def at_rest_accel_bias_se(
+    flight: Flight,
+    gravity: float = GRAVITY,
+    edge_s: float = 0.5,
+    min_s: float = 0.5,
+    max_speed: float = 0.05,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(bias, se)``: the accelerometer bias (3,) FRD m/s^2 of this flight from its samples at
+    rest on the floor, and its standard error (from 0.25 s block means):
+    the mean of ``imu.accel - R^T (0, 0, -g)`` over the ``floor`` phase less ``edge_s`` at each end
+    of every floor run (touchdown, liftoff), where the mocap speed is below ``max_speed`` (when
+    the log has a mocap position or velocity); None with less than ``min_s`` seconds of such
+    samples, or without ``imu.accel`` or a full attitude (module docstring)."""
+    return _at_rest_se(flight, "accel", float(gravity), edge_s, min_s, max_speed)
+
+
+def at_rest_gyro_bias_se(
+    flight: Flight, edge_s: float = 0.5, min_s: float = 0.5, max_speed: float = 0.05
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(bias, se)``: the gyro bias (3,) FRD rad/s of this flight from the same samples at rest
+    as :func:`at_rest_accel_bias_se` (the vehicle still: the gyro reads its bias and noise; the
+    earth's rate, 7e-5 rad/s, is below both)."""
+    return _at_rest_se(flight, "gyro", None, edge_s, min_s, max_speed)
+
+
+def gyro_bias_of(flight: Flight, model: NominalModel | None) -> np.ndarray:
+    """The gyro bias (3,) the replay adds to the predicted body rate of ``flight``
+    (``gyro_kinematic_*``): ``gyro_bias + w (b_rest - gyro_bias)`` as :func:`accel_bias_of` does
+    for the accelerometer (module docstring "Gyro bias"); zero without a model or ``imu.gyro``."""
+    if model is None or not _has(flight, "imu.gyro"):
+        return np.zeros(3)
+    b0 = np.asarray(getattr(model, "gyro_bias", (0.0, 0.0, 0.0)), float)
+    if model.accel_bias_at_rest:
+        r = at_rest_gyro_bias_se(flight)
+        if r is not None:
+            return b0 + at_rest_gyro_weight(flight, model) * (r[0] - b0)
+    return b0
+
+
+def at_rest_gyro_weight(flight: Flight, model: NominalModel | None) -> np.ndarray:
+    """Per axis ``w = tau^2 / (tau^2 + se^2)`` of :func:`gyro_bias_of` (``tau`` the model's
+    ``gyro_bias_between``); 0 without an at-rest value."""
+    if model is None or not model.accel_bias_at_rest or not _has(flight, "imu.gyro"):
+        return np.zeros(3)
+    r = at_rest_gyro_bias_se(flight)
+    if r is None:
+        return np.zeros(3)
+    tau2 = np.asarray(getattr(model, "gyro_bias_between", (GYRO_TURN_ON_SIGMA,) * 3), float) ** 2
+    return np.where(tau2 > 0, tau2 / (tau2 + r[1] ** 2), 0.0)
 
 
 def at_rest_accel_bias(flight: Flight, gravity: float = GRAVITY) -> np.ndarray | None:
@@ -479,10 +546,18 @@ def _predicted_specific_force(flight: Flight, model: NominalModel, t: np.ndarray
 
 
 def predicted_specific_force_norm(flight: Flight, model: NominalModel, t: np.ndarray) -> np.ndarray:
+    """``|(0, 0, -k_T r_ge sum u^2) + b|`` (``g`` for the thrust on the floor), with ``b`` the
+    accelerometer bias of the specific-force channels (:func:`accel_bias_of`; zero where the
+    magnitude is not measured by ``imu.accel``), so that the magnitude is calibrated at rest as the
+    axes are."""
     ph = phases_of(flight, t)
     thrust = thrust_per_mass(flight, model, t, ph)
     floor = (ph.labels == "floor") & (thrust < model.gravity)
-    return np.where(floor, model.gravity, thrust)
+    f = np.where(floor, model.gravity, thrust)
+    b = accel_bias_of(flight, model)
+    if not np.any(b):
+        return f
+    return np.sqrt(b[0] ** 2 + b[1] ** 2 + (f - b[2]) ** 2)
 
 
 # --------------------------------------------------------------------------------------------
@@ -652,7 +727,10 @@ def _kin_channel(axis: int) -> Channel:
     def predicted(flight: Flight, model: NominalModel | None, t: np.ndarray) -> np.ndarray:
         g = model.gravity if model is not None else GRAVITY
         key = ("kin_pred", g, *_tkey(t))
-        return _memo(flight, key, lambda: kinematic_specific_force(flight, t, g))[:, axis].copy()
+        f = _memo(flight, key, lambda: kinematic_specific_force(flight, t, g))[:, axis]
+        # the flight's turn-on bias, calibrated at rest as for the specific force (a nuisance of
+        # each power-up: module docstring "Accelerometer bias")
+        return f + accel_bias_of(flight, model)[axis]
 
     return Channel(
         f"imu_kinematic_{'xyz'[axis]}",
@@ -871,8 +949,25 @@ def fit_nominal(
             se2 = np.nanmean(np.array([r["se"] for r in at_rest]) ** 2, axis=0)
             tau2 = np.maximum(Br.var(axis=0, ddof=1) - se2, 0.0)
             model.accel_bias_between = tuple(float(x) for x in np.sqrt(tau2))
+    if fit_accel_bias:
+        _fit_gyro_bias(model, flights)
     model.motor_share = tuple(float(x) for x in np.mean(shares, axis=0))
     return model
+
+
+def _fit_gyro_bias(model: NominalModel, flights: Sequence[Flight]) -> None:
+    """The gyro bias of the fit flights at rest (module docstring "Gyro bias"): their mean
+    ``gyro_bias`` and, with three or more, the spread between them less their standard error
+    (method of moments) as ``gyro_bias_between`` (else the prior :data:`GYRO_TURN_ON_SIGMA`)."""
+    rest = [r for r in (at_rest_gyro_bias_se(f) for f in flights) if r is not None]
+    if not rest:
+        return
+    B = np.array([r[0] for r in rest])
+    model.gyro_bias = tuple(float(x) for x in B.mean(axis=0))
+    if len(rest) >= 3:
+        se2 = np.mean(np.array([r[1] for r in rest]) ** 2, axis=0)
+        tau = np.sqrt(np.maximum(B.var(axis=0, ddof=1) - se2, 0.0))
+        model.gyro_bias_between = tuple(float(x) for x in tau)
 
 
 @dataclass

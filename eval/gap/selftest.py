@@ -14,8 +14,10 @@ Cases (:func:`make_cases`)
   the vehicle's rotors (a candidate whose ``sim_config`` refuses several parameters at once, such
   as the one stream a clock offset shifts, gets one parameter drawn, chosen at random, the others
   at their nominal ``initial``). :data:`CASE_NEEDS` gives a candidate's case its own plan or
-  duration (the one its signature needs, e.g. a hover under an overhead wake) and the parameters
-  the selftest's flights cannot show (held at ``initial``, not scored). The draws of a candidate
+  duration (the one its signature needs, e.g. a hover under an overhead wake, yaw turns for a
+  gyro scale factor) and the parameters the selftest's flights cannot show (held at ``initial``,
+  not scored: e.g. a constant IMU bias, which the replay's calibration at rest absorbs with each
+  flight's turn-on bias). The draws of a candidate
   come from ``SeedSequence([seed, crc32(name)])``, so adding a candidate to the library does not
   change the cases of the others.
 * ``control``: nothing withheld (nominal flights with fresh seeds); any claim is a false claim.
@@ -45,7 +47,8 @@ are the reference of every case. A pseudo-real flight keeps what a real log has:
 stream is dropped and its metadata replaced by a neutral ``source`` (the case's effect and
 parameters are not in the file the diagnosis reads). Flights are cached in ``OUT/flights/`` under
 the sha256 of their generate configuration and index, so a re-run resumes, and flown by
-``workers`` processes.
+``workers`` processes or as Ray tasks (``backend="ray"``, :mod:`sim.parallel`), which also
+diagnose the cases; the summary does not depend on the backend.
 
 Diagnosis of a case (:func:`diagnose_case`)
 -------------------------------------------
@@ -64,7 +67,9 @@ Figures (:func:`summarise`; every one a fraction 0..1)
   selftest range) over the effect's parameters, capped at 1; a case whose first claim is not the
   withheld effect counts 1 (its parameters were not recovered);
 * ``shrink_median``: median over withheld cases of the held-out shrink ``1 - after / before`` of
-  :func:`eval.gap.attribute.shrink`, clipped to 0..1 (0 when nothing is claimed);
+  :func:`eval.gap.attribute.shrink` over the claims' signature channels
+  (:attr:`eval.gap.attribute.Attribution.shrink_channels`, decided on the fit split), clipped to
+  0..1 (0 when nothing is claimed);
 * ``control_false_claims``: share of control cases with any claim;
 * ``outside_reported_unexplained``: share of outside cases the attribution reports unexplained.
 
@@ -80,7 +85,6 @@ import hashlib
 import io
 import json
 import math
-import os
 import time
 import zlib
 from collections.abc import Callable, Mapping, Sequence
@@ -172,6 +176,8 @@ class SelftestConfig:
     outside_repeats: int = 1
     workers: int = 2
     n_boot: int = 10
+    backend: str = "local"  # or "ray" (sim.parallel): where the flights and the cases' diagnoses run
+    address: str | None = None  # with backend "ray": a running cluster to join
 
     def __post_init__(self) -> None:
         if not isinstance(self.flights, int) or self.flights < 1:
@@ -231,6 +237,23 @@ CASE_NEEDS: dict[str, dict[str, Any]] = {
     # a stream's shift is seen wherever the signal moves, so its z grows as the square root of the
     # flown time: 15 s of plan reach z 3.7 at 63 ms (held-out explained 0.10, fitted within 6 %)
     "clock_offset": {"flight": {"duration": 30.0}},
+    # the simulator's IMU draws a turn-on bias per flight (0.196 m/s^2 and 0.0087 rad/s per axis,
+    # sim.sensors.imu.ImuParams), of the size of the selftest's biases, and the replay calibrates
+    # each flight's biases at rest (eval.gap.replay.accel_bias_of, gyro_bias_of): a constant bias
+    # of these flights cannot be told from it (absorbed with it), only the scale factors are seen;
+    # a gyro scale factor shows as k w, and the manual pilot's default yaw rates (0.05-0.1 rad/s
+    # rms) leave 2-5 % of them under the channel's 0.02 rad/s noise: the pilot yaws more often
+    # and faster (a calibration-like flight: yaw bursts at up to 120 deg/s, as a pilot flies them)
+    "imu_scale_bias": {
+        "unseen": tuple(f"{q}_bias_{a}" for q in ("accel", "gyro") for a in "xyz"),
+        "flight": {
+            "pilot": {
+                "yaw_burst_probability": 0.8,
+                "max_yaw_rate": math.radians(120.0),
+                "max_yaw_accel": math.radians(240.0),
+            }
+        },
+    },
 }
 
 
@@ -375,27 +398,25 @@ def _fly_job(job: tuple[dict, int, str, str]) -> str:
     return path
 
 
-def _pool(workers: int):
-    import multiprocessing as mp
+def fly_all(
+    jobs: list[tuple[dict, int, str, str]],
+    workers: int,
+    bar=None,
+    backend: str = "local",
+    address: str | None = None,
+) -> None:
+    """Fly the ``jobs`` whose file is missing: ``workers`` processes (in-process with one) or Ray
+    tasks (:mod:`sim.parallel`; each file written atomically, so a re-run flies what is missing)."""
+    from sim.parallel import map_unordered
 
-    return mp.get_context("forkserver" if os.name == "posix" else "spawn").Pool(processes=workers)
-
-
-def fly_all(jobs: list[tuple[dict, int, str, str]], workers: int, bar=None) -> None:
-    """Fly the ``jobs`` whose file is missing (``workers`` processes, or in-process with one)."""
     todo = [j for j in jobs if not Path(j[2]).is_file()]
     if bar is not None:
         bar.update(len(jobs) - len(todo))
-    if workers <= 1 or len(todo) <= 1:
-        for j in todo:
-            _fly_job(j)
-            if bar is not None:
-                bar.update(1)
-        return
-    with _pool(min(workers, len(todo))) as pool:
-        for _ in pool.imap_unordered(_fly_job, todo):
-            if bar is not None:
-                bar.update(1)
+    for _ in map_unordered(
+        _fly_job, todo, backend=backend, workers=workers, address=address, label=lambda j: j[3]
+    ):
+        if bar is not None:
+            bar.update(1)
 
 
 # --------------------------------------------------------------------------------------------
@@ -470,9 +491,10 @@ def diagnose_case(
         fit_r, held_r, model, reference=reference, candidates=library, seed=seed, n_boot=n_boot
     )
     after = api.subtract(held_r, att.claims, model)
-    # over the gap's channels (those the residual stands out in, plus the claims'), not every
-    # candidate's channel, where a nominal misfit unrelated to the case would dilute the ratio
-    chans = list(getattr(att, "gap_channels", None) or att.channels)
+    # over the claims' signature channels (decided on the fit split), else the gap's channels:
+    # not every channel the residual stands out in, where a nominal misfit the claimed effect
+    # cannot explain would dilute the ratio
+    chans = list(getattr(att, "shrink_channels", None) or getattr(att, "gap_channels", None) or att.channels)
     sh = api.shrink(held_r, after, channels=chans, reference=reference)
     before, aft = float(sh.get("before", float("nan"))), float(sh.get("after", float("nan")))
     shrink_frac = 1.0 - aft / before if before > 0 and math.isfinite(aft) else 0.0
@@ -737,6 +759,31 @@ def run_selftest(
     progress: bool = True,
     log: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
+    """:func:`_run_selftest` (its docstring) with the backend ``cfg.backend``: for ``ray``, one Ray
+    connection (a local instance of ``cfg.workers`` CPUs, or the cluster at ``cfg.address``) for
+    the flights and the diagnoses, closed at the end."""
+    from sim.parallel import check_backend, ray_init
+
+    check_backend(cfg.backend, cfg.address, cfg.workers)
+    started = ray_init(cfg.workers, cfg.address) if cfg.backend == "ray" else False
+    try:
+        return _run_selftest(out, cfg, candidates=candidates, api=api, progress=progress, log=log)
+    finally:
+        if started:
+            import ray
+
+            ray.shutdown()
+
+
+def _run_selftest(
+    out: str | Path,
+    cfg: SelftestConfig,
+    *,
+    candidates: Mapping[str, Any] | None = None,
+    api=None,
+    progress: bool = True,
+    log: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
     """Run the selftest ``cfg`` into the folder ``out`` (module docstring) and return the summary
     (also written to ``out/summary.json``, with ``out/confusion.png``).
 
@@ -753,7 +800,9 @@ def run_selftest(
     root = Path(out)
     if root.exists() and not root.is_dir():
         raise ValidationError(f"{root}: --out must be a folder, it is a file")
-    in_process = candidates is not None or api is not None or cfg.workers <= 1
+    from sim.parallel import map_unordered
+
+    in_process = candidates is not None or api is not None or (cfg.workers <= 1 and cfg.backend == "local")
     if candidates is None:
         from .candidates import CANDIDATES as candidates  # noqa: N811
     if api is None:
@@ -778,7 +827,7 @@ def run_selftest(
         for i in range(cfg.n_reference)
     ]
     stages.set_postfix_str("reference flights")
-    fly_all(ref_jobs, cfg.workers, None)
+    fly_all(ref_jobs, cfg.workers, None, cfg.backend, cfg.address)
     ref_flights = [load_flight(j[2]) for j in ref_jobs]
     skip = {}
     for name in withheld:
@@ -810,7 +859,7 @@ def run_selftest(
     with tqdm(
         total=len(all_jobs), desc="fly", unit="flight", disable=not progress, leave=False, position=1
     ) as bar:
-        fly_all(all_jobs, cfg.workers, bar)
+        fly_all(all_jobs, cfg.workers, bar, cfg.backend, cfg.address)
     stages.update(1)
 
     # the nominal model, calibrated on the reference flights
@@ -826,7 +875,7 @@ def run_selftest(
     with tqdm(
         total=len(cases), desc="diagnose", unit="case", disable=not progress, leave=False, position=1
     ) as bar:
-        if in_process or cfg.workers <= 1 or len(cases) <= 1:
+        if in_process or len(cases) <= 1:
             for case in cases:
                 fit_j, held_j = jobs_by_case[case.id]
                 entries[case.id] = diagnose_case(
@@ -856,10 +905,16 @@ def run_selftest(
                 }
                 for case in cases
             ]
-            with _pool(min(cfg.workers, len(djobs))) as pool:
-                for e in pool.imap_unordered(_diagnose_job, djobs):
-                    entries[e["case"]] = e
-                    bar.update(1)
+            for _, e in map_unordered(
+                _diagnose_job,
+                djobs,
+                backend=cfg.backend,
+                workers=cfg.workers,
+                address=cfg.address,
+                label=lambda j: f"case {j['case'].id}",
+            ):
+                entries[e["case"]] = e
+                bar.update(1)
     stages.update(1)
     stages.close()
     ordered = [entries[c.id] for c in cases]

@@ -255,5 +255,27 @@ def needs_force(flight: Flight) -> str | None:
     return _needs_force(flight)
 
 
-def as_channels(delta: np.ndarray) -> dict[str, np.ndarray]:
-    return {name: delta[:, i] for i, name in enumerate(FORCE_CHANNELS)}
+def as_channels(delta: np.ndarray, ctx: Context | None = None) -> dict[str, np.ndarray]:
+    """The change ``delta`` (n, 3) FRD of the specific force as the channels ``specific_force_x/y/z``;
+    with ``ctx`` also ``specific_force_norm`` (:func:`norm_change`)."""
+    out = {name: delta[:, i] for i, name in enumerate(FORCE_CHANNELS)}
+    if ctx is not None:
+        out[NORM_CHANNEL] = norm_change(ctx.flight, ctx.model, ctx.t, delta)
+    return out
+
+
+NORM_CHANNEL = "specific_force_norm"
+
+
+def norm_change(flight: Flight, model: NominalModel, t: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """The change of the measured ``|f|`` (channel ``specific_force_norm``) when the specific force
+    changes by ``delta`` (n, 3) FRD: ``|f + delta| - |f|``, with ``f`` the nominal model's specific
+    force (:func:`eval.gap.replay.predicted_specific_force`) standing for the true one (the
+    accelerometer reads ``f + delta``; the channel's own prediction, the thrust alone, has no
+    direction). Zero where ``delta`` is (the floor)."""
+    from ..replay import predicted_specific_force
+
+    f = np.asarray(predicted_specific_force(flight, model, t), float)
+    d = np.asarray(delta, float)
+    out = np.linalg.norm(f + d, axis=1) - np.linalg.norm(f, axis=1)
+    return np.where(np.any(d != 0.0, axis=1), np.nan_to_num(out), 0.0)

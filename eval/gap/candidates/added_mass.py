@@ -8,7 +8,9 @@ prediction ``f_pred`` (:func:`eval.gap.replay.predicted_specific_force`, ``m`` t
     d f = -f_pred dm / (m + dm)       on specific_force_x/y/z, airborne (zero on the floor)
 
 (along ``z`` in hover: ``+k_T r_ge sum u^2 dm / (m + dm)``, the rotors push harder than the
-nominal weight needs). Nonlinear in ``dm`` (mildly).
+nominal weight needs). On ``specific_force_norm`` the change of ``|f|``,
+``|f_pred + d f| - |f_pred| = -|f_pred| dm / (m + dm)`` (:func:`eval.gap.candidates._air.norm_change`).
+Nonlinear in ``dm`` (mildly).
 
 Inertia (optional: :func:`make_candidate` with ``inertia=True``, not the registered default):
 ``dI = (dI_x, dI_y, dI_z)`` kg m^2 adds ``-(dI dw/dt + w x dI w)`` to the moment channels
@@ -35,11 +37,13 @@ from flightlog import Flight
 from ..channels_rot import body_rate, savgol
 from ..replay import predicted_specific_force
 from . import _rigid
+from ._air import norm_change
 from .base import Candidate, ParamSpec, register_candidate
 
 __all__ = ["CANDIDATE", "make_candidate"]
 
 FORCE = ("specific_force_x", "specific_force_y", "specific_force_z")
+NORM = "specific_force_norm"  # |f| changes by |f + d f| - |f| (:func:`._air.norm_change`)
 INERTIA = ("inertia_x", "inertia_y", "inertia_z")
 
 
@@ -51,6 +55,7 @@ def _delta(flight: Flight, model: Any, t: np.ndarray, theta: Mapping[str, float]
     fp = predicted_specific_force(flight, model, t)
     df = np.where(air[:, None], -fp * dm / (m + dm), 0.0)
     out = {name: df[:, i] for i, name in enumerate(FORCE)}
+    out[NORM] = norm_change(flight, model, t, df)
     di = np.array([float(theta.get(n, 0.0)) for n in INERTIA])
     if any(n in theta for n in INERTIA):
         br = body_rate(flight)
@@ -75,10 +80,10 @@ def _sim_config(theta: Mapping[str, float], rotor: int | None = None) -> dict[st
 def make_candidate(inertia: bool = False) -> Candidate:
     """The candidate; with ``inertia`` also the principal inertia added (module docstring)."""
     params = (ParamSpec("mass", "kg", 0.0, 1.0, selftest=(0.05, 0.15)),)
-    channels = FORCE
+    channels = (*FORCE, NORM)
     if inertia:
         params += tuple(ParamSpec(n, "kg m^2", 0.0, 5e-3, selftest=(2e-4, 6e-4)) for n in INERTIA)
-        channels = FORCE + ("moment_x", "moment_y", "moment_z")
+        channels = (*FORCE, NORM, "moment_x", "moment_y", "moment_z")
     return Candidate(
         name="added_mass",
         params=params,

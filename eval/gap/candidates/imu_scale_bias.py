@@ -4,20 +4,28 @@ The simulator's effect (:mod:`sim.sensors.imu_scale_bias`) maps the IMU's output
 ``a' = (1 + k_a) a + b_a`` and ``w' = (1 + k_g) w + b_g`` per body axis (FRD), so the replayed
 channels of the IMU change by
 
-    ``imu_kinematic_i``:      delta = b_a,i                      (k_a = 0, below)
+    ``imu_kinematic_i``:      delta = (1 - w_i) b_a,i            (k_a = 0, below)
     ``specific_force_i``:     delta = (1 - w_i) b_a,i
-    ``specific_force_norm``:  delta = b_a . f / |f|   (first order in b_a)
-    ``gyro_kinematic_i``:     delta = k_g,i w_i + b_g,i
+    ``specific_force_norm``:  delta = (1 - w) b_a . f / |f|   (first order in b_a)
+    ``gyro_kinematic_i``:     delta = k_g,i w_i + (1 - v_i) b_g,i
 
-with ``w_i`` the share of a constant bias the replay's at-rest calibration of the specific force
-absorbs (:func:`eval.gap.replay.at_rest_weight`; 0 for a flight without a floor segment or a model
-with ``accel_bias_at_rest = False``, near 1 where biases differ between power-ups: then only
-``imu_kinematic_*`` sees the bias), ``w`` the body rate of the mocap attitude (the channel's own prediction,
-:func:`eval.gap.channels_sensor.gyro_kinematic`) and ``f`` the specific force the channel predicts
-(mocap kinematics, else the force model, else ``(0, 0, -1)``: a multirotor's thrust axis).
+with ``w_i`` (``v_i``) the share of a constant bias the replay's at-rest calibration of the
+accelerometer (gyro) channels absorbs (:func:`eval.gap.replay.at_rest_weight`,
+:func:`eval.gap.replay.at_rest_gyro_weight`; 0 for a flight without a floor segment or a model
+with ``accel_bias_at_rest = False``, near 1 where biases differ between power-ups: a constant
+bias of one power-up cannot be told from its turn-on bias, and only the scale factors are seen),
+``w`` the body rate of the mocap attitude (the channel's own prediction,
+:func:`eval.gap.channels_sensor.gyro_kinematic`, smoothed: below) and ``f`` the specific force
+the channel predicts (mocap kinematics, else the force model, else ``(0, 0, -1)``: a multirotor's
+thrust axis).
 The true value is taken from the prediction, not the measurement: the measurement carries the
 channel's noise and vibration, which a regressor must not (it would pull the fitted scale
-towards ``var(noise) / var(signal)``). Linear in the parameters.
+towards ``var(noise) / var(signal)``). For the same reason the body rate the gyro scale
+multiplies is the mocap rate smoothed over 0.5 s (:data:`RATE_WINDOW_S`): the channel's own
+prediction differentiates the mocap attitude over 0.1 s, whose noise (0.1 deg of attitude noise:
+about 0.016 rad/s) is 5-8 % of the variance of the gentle manual flights' roll and pitch rates
+(0.05-0.1 rad/s rms) and pulled a fitted 2.5 % scale to 1 %; the rates a pilot flies lie below
+2 Hz, where the smoothing passes them. Linear in the parameters.
 
 Why no accelerometer scale factors: in flight a multirotor's specific force stays within a few
 per cent of ``(0, 0, -g)`` in the body frame (``x``, ``y`` a few tenths of m/s^2, ``z`` within
@@ -43,8 +51,8 @@ import numpy as np
 
 from flightlog import Flight
 
-from ..channels_sensor import GYRO_CHANNELS, _cached, _has_mocap_pose, _tkey, gyro_kinematic
-from ..replay import CHANNELS, IMU_KINEMATIC_CHANNELS, _has, at_rest_weight
+from ..channels_sensor import GYRO_CHANNELS, _cached, _has_mocap_pose, _tkey
+from ..replay import CHANNELS, IMU_KINEMATIC_CHANNELS, _has, at_rest_gyro_weight, at_rest_weight
 from .base import Candidate, ParamSpec, register_candidate
 
 AXES = "xyz"
@@ -94,6 +102,24 @@ def _direction(flight: Flight, model, t: np.ndarray) -> np.ndarray:
     return np.tile([0.0, 0.0, -1.0], (len(t), 1))
 
 
+#: Savitzky-Golay window (s) of the body rate the gyro scale multiplies (module docstring)
+RATE_WINDOW_S = 0.5
+
+
+def _smooth_rate(flight: Flight, t: np.ndarray) -> np.ndarray:
+    """The mocap body rate (n, 3) FRD on ``t``, smoothed (quadratic Savitzky-Golay over
+    :data:`RATE_WINDOW_S` on the mocap clock): the regressor of the gyro scale factors."""
+
+    def compute():
+        from ..channels_rot import savgol
+        from ..channels_sensor import _interp_rows, mocap_body_rate
+
+        tw, w = mocap_body_rate(flight)
+        return _interp_rows(t, tw, savgol(tw, w, window_s=RATE_WINDOW_S))
+
+    return _cached(flight, ("imu_sb_rate", *_tkey(t)), compute)
+
+
 def delta(flight: Flight, model, t: np.ndarray, theta: Mapping[str, float], rotor: int | None = None):
     t = np.asarray(t, float)
     ba = _vec(theta, "accel_bias")
@@ -101,20 +127,18 @@ def delta(flight: Flight, model, t: np.ndarray, theta: Mapping[str, float], roto
     bg = _vec(theta, "gyro_bias")
     out: dict[str, np.ndarray] = {}
     if _has(flight, "imu.accel"):  # else the specific force is measured from the mocap
+        # the replay's accelerometer channels are calibrated on the flight's own samples at rest
+        # (eval.gap.replay.accel_bias_of): the share of a constant bias it absorbs is not left
+        ba_left = ba * (1.0 - at_rest_weight(flight, model))
         for fam in ACCEL_FAMILIES:
             for i, c in enumerate(fam):
-                out[c] = np.full(len(t), ba[i])
-        if model is not None and getattr(model, "accel_bias_at_rest", False):
-            # the replay's specific force is calibrated on the flight's own samples at rest
-            # (eval.gap.replay.accel_bias_of): the share of a constant bias it absorbs is not left
-            w = at_rest_weight(flight, model)
-            for i, c in enumerate(ACCEL_FAMILIES[1]):
-                out[c] = np.full(len(t), ba[i] * (1.0 - w[i]))
-        out["specific_force_norm"] = _force_direction(flight, model, t) @ ba
+                out[c] = np.full(len(t), ba_left[i])
+        out["specific_force_norm"] = _force_direction(flight, model, t) @ ba_left
     if _has(flight, "imu.gyro") and _has_mocap_pose(flight):
-        w = gyro_kinematic(flight, t)
+        w = _smooth_rate(flight, t)
+        bg_left = bg * (1.0 - at_rest_gyro_weight(flight, model))  # the gyro's likewise
         for i, c in enumerate(GYRO_CHANNELS):
-            out[c] = kg[i] * w[:, i] + bg[i]
+            out[c] = kg[i] * w[:, i] + bg_left[i]
     return out
 
 

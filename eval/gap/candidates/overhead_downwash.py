@@ -23,7 +23,8 @@ Signature: the air at our vehicle moves down by ``w(x, t)`` (:func:`sim.effects.
 itself, with the block the effect's own :func:`~sim.effects.overhead_downwash.overhead_downwash_terms`
 packs), which changes the drag and the rotor thrust at the logged rotor speed (:mod:`._air`: a
 descent through the air, the hub climbing into the wake, lowers the thrust) on the channels
-``specific_force_x/y/z``. Nonlinear in all three parameters.
+``specific_force_x/y/z``, and the change of ``|f|`` on ``specific_force_norm``
+(:func:`eval.gap.candidates._air.norm_change`). Nonlinear in all three parameters.
 
 The span must be found: :func:`find_spans` scans box windows for the one whose signature explains
 most of the force residual (each channel's flight mean removed, so a bias of the whole flight is
@@ -157,7 +158,7 @@ def _delta(flight: Flight, model: Any, t: np.ndarray, theta: Mapping[str, float]
     w = wake(ctx, theta)
     wind = np.zeros((len(ctx.t), 3))
     wind[:, 2] = w  # the air moves down (NED +z)
-    return _air.as_channels(_air.air_change_delta(ctx, wind))
+    return _air.as_channels(_air.air_change_delta(ctx, wind), ctx)
 
 
 def _sim_config(theta: Mapping[str, float], rotor: int | None = None) -> dict[str, Any]:
@@ -288,7 +289,7 @@ CANDIDATE = register_candidate(
     Candidate(
         name="overhead_downwash",
         params=PARAMS,
-        channels=_air.FORCE_CHANNELS,
+        channels=(*_air.FORCE_CHANNELS, _air.NORM_CHANNEL),
         delta=_delta,
         sim_config=_sim_config,
         needs=_needs,

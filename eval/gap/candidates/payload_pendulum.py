@@ -22,7 +22,8 @@ the attachment's depth below the CoM) is below ``d_down``, the payload lies on t
 (``d_down = h_a``, at rest: ``u = -v_a``). The cable's pull on the vehicle is ``s e`` (NED, at the
 attachment), so the accelerometer (the vehicle's mass ``m``, the preset's) reads more by
 
-    delta_f = R^T (s e) / m       (FRD, channels specific_force_x/y/z)
+    delta_f = R^T (s e) / m       (FRD, channels specific_force_x/y/z; specific_force_norm:
+                                   |f + delta_f| - |f|, eval.gap.candidates._air.norm_change)
 
 ``s / m_p`` does not depend on ``m_p`` (the stretch mode is fixed), so ``delta_f`` is linear in
 the mass at a given length; the length enters through the swing (``sqrt(g / L)``) and the floor.
@@ -205,10 +206,10 @@ def _delta(flight: Flight, model: Any, t: np.ndarray, theta: Mapping[str, float]
         raise ValueError("payload_pendulum needs the vehicle's mass (a preset in the nominal model)")
     ctx = _air.context(flight, model, t)
     if m_p == 0.0:
-        return _air.as_channels(np.zeros((len(ctx.t), 3)))
+        return _air.as_channels(np.zeros((len(ctx.t), 3)), ctx)
     d = _drive(ctx).pull_body(float(theta.get("length", 0.5))) * (m_p / model.mass)
     d = np.where(ctx.airborne[:, None], d, 0.0)
-    return _air.as_channels(d)
+    return _air.as_channels(d, ctx)
 
 
 def initial_theta(results, model, lengths=None) -> dict[str, float]:
@@ -251,7 +252,7 @@ CANDIDATE = register_candidate(
     Candidate(
         name="payload_pendulum",
         params=PARAMS,
-        channels=_air.FORCE_CHANNELS,
+        channels=(*_air.FORCE_CHANNELS, _air.NORM_CHANNEL),
         delta=_delta,
         sim_config=_sim_config,
         needs=_needs,

@@ -6,7 +6,8 @@ airframe and the rotors see is ``R^T (v - w)`` instead of ``R^T v``; the change 
 force is the change of the nominal model's drag (the simulator's parasitic drag with the preset's
 areas and coefficients, plus the calibrated linear rotor H-force drag) and of the rotor thrust at
 the logged rotor speed (the simulator's BEMT rotor model), on the channels
-``specific_force_x/y/z``; and, on a flight with anemometers (the paper's vehicle), the change of
+``specific_force_x/y/z`` (and ``|f|`` on ``specific_force_norm``, :func:`._air.norm_change`);
+and, on a flight with anemometers (the paper's vehicle), the change of
 the anemometer readings, whose air velocity is ``R^T (v - w)`` too: on the channels
 ``anemometer_flow_0..3`` the channel's own prediction (the simulator's flow model along the mocap
 state, :mod:`eval.gap.channels_sensor`) with the simulator's wind input ``w`` minus that without
@@ -83,7 +84,8 @@ def _air_delta(flight: Flight, model: Any, t: np.ndarray, w: np.ndarray) -> dict
     if anemometer:
         out.update(_air.as_anemometer_channels(_air.anemometer_air_change_delta(flight, model, t, w)))
     if not anemometer or not _force_clock_differs(flight, t):
-        out.update(_air.as_channels(_air.air_change_delta(_air.context(flight, model, t), w)))
+        ctx = _air.context(flight, model, t)
+        out.update(_air.as_channels(_air.air_change_delta(ctx, w), ctx))
     return out
 
 
@@ -117,7 +119,7 @@ CANDIDATE = register_candidate(
     Candidate(
         name="wind",
         params=PARAMS,
-        channels=(*_air.FORCE_CHANNELS, *ANEMOMETER_CHANNELS),
+        channels=(*_air.FORCE_CHANNELS, _air.NORM_CHANNEL, *ANEMOMETER_CHANNELS),
         delta=_delta,
         sim_config=_sim_config,
         needs=_needs,
