@@ -3,24 +3,26 @@
 In one run, each measured in this run:
 
 (a) the baseline: ``aio generate``'s library call (:func:`sim.dataset.generate`) with the local
-    backend, one process, ``--flights`` manual flights of ``--duration`` s into a fresh folder:
-    wall time per flight, the **per-core cost** of one flight;
+    backend, one process, ``--flights`` manual flights of ``--duration`` s into a fresh folder (one
+    process flies each flight's sensor streams in a second thread, ``sim.flight.fly``, so it
+    already keeps a second core partly busy);
 (b) the local backend with ``--workers`` processes (default: this machine's cores): flights per
     minute, and the ratio to (a);
 (c) the Ray backend on a local Ray instance of the same number of CPUs, started by the run as one
     ``aio generate --backend ray`` starts it (its start-up and the workers' first imports
     included); (c') the same again on the running instance (warm workers, as on a cluster that
     stays up): flights per minute, the ratio to (b), and a check that the files are bit-identical
-    to (b)'s;
+    to (b)'s; the **per-core cost** of one flight is (c')'s CPUs x wall time / flights (each task
+    holds one CPU for one flight, its sensors in the same thread);
 (d) the overhead per task: ``--tasks`` trivial jobs through each backend (in-process call, local
     pool, Ray) minus the call itself, per task (with Ray's tasks kept in flight on every CPU, the
     figure is what the driver and scheduler spend per task); and the serial part on the driver's
     side: one manifest rewrite (:meth:`flightlog.dataset.Dataset.record` re-reads, merges and
     rewrites ``manifest.json`` under the folder lock), timed on manifests of 100 and 10 000 entries.
     ``generate`` rewrites it at most once a second for every flight finished meanwhile
-    (``sim.dataset.RECORD_EVERY_S``); rewriting it per flight, as it first did, cost 229 ms per
-    flight at 10 000 entries here and capped such a run at 262 flights per minute whatever the
-    cluster;
+    (``sim.dataset.RECORD_EVERY_S``); rewriting it per flight, as it first did (with the indenting
+    JSON encoder), cost 229 ms per flight at 10 000 entries here (machine under load) and capped
+    such a run at 262 flights per minute whatever the cluster;
 (e) the **projection** (a model, not a measurement) for 8, 64 and 512 cores: each core flies one
     flight in ``per-core cost + Ray overhead per task``; the driver handles one finished task per
     ``Ray overhead per task``; and the output must reach the shared file system
@@ -29,8 +31,8 @@ In one run, each measured in this run:
     60 x bandwidth / bytes per flight). Not counted: node start-up, the cluster's own scheduling
     latency beyond what the local instance shows, and stragglers.
 
-Run: ``python bench/bench_scale.py [--flights 8] [--duration 20] [--workers N] [--tasks 200]
-[--storage-mb-s 500]`` (about 2 min on 2 cores with the defaults). Needs the ``ray`` extra.
+Run: ``python bench/bench_scale.py [--flights 24] [--duration 60] [--workers N] [--tasks 200]
+[--storage-mb-s 500]`` (about 1 min on 2 cores with the defaults). Needs the ``ray`` extra.
 """
 
 from __future__ import annotations
@@ -100,8 +102,8 @@ def _manifest_record_s(n_entries: int, tmp: Path) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--flights", type=int, default=8)
-    ap.add_argument("--duration", type=float, default=20.0, help="plan duration per flight, s")
+    ap.add_argument("--flights", type=int, default=24)
+    ap.add_argument("--duration", type=float, default=60.0, help="plan duration per flight, s")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--tasks", type=int, default=200)
     ap.add_argument("--storage-mb-s", type=float, default=500.0)
@@ -119,7 +121,6 @@ def main(argv: list[str] | None = None) -> int:
         generate(tmp / "warm", GenerateConfig(flights=1, duration=2.0, seed=1), progress=False)
 
         t_one = _generate_timed(tmp / "one", cfg, 1, "local")
-        per_flight = t_one / args.flights
         ds_one = Dataset.open(tmp / "one")
         flight_s = sum(e["duration_s"] for e in ds_one.entries) / args.flights
         bytes_per_flight = sum(ds_one.path(f).stat().st_size for f in ds_one.ids()) / args.flights
@@ -133,6 +134,8 @@ def main(argv: list[str] | None = None) -> int:
         t_ray_cold = t_ray_start + _generate_timed(tmp / "ray_cold", cfg, args.workers, "ray")
         # warm: the same instance and workers again, as on a running cluster
         t_ray = _generate_timed(tmp / "ray", cfg, args.workers, "ray")
+        # every Ray task holds one CPU for one flight (sensors in the same thread): the per-core cost
+        per_flight = args.workers * t_ray / args.flights
         same = all(
             sha256_file(tmp / "ray" / f"{fid}.h5") == sha256_file(tmp / "local" / f"{fid}.h5")
             for fid in ds_one.ids()
@@ -169,8 +172,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     print()
     print(
-        f"- per-core cost of one flight: {per_flight:.2f} s ({flight_s / per_flight:.0f}x real time, "
-        f"{bytes_per_flight / 1e6:.1f} MB on disk)"
+        f"- per-core cost of one flight: {per_flight:.2f} s of one CPU ({flight_s / per_flight:.0f}x real "
+        f"time; from (c'): CPUs x wall / flights), {bytes_per_flight / 1e6:.1f} MB on disk; (a) flies the "
+        f"sensor streams in a second thread, so it already uses more than one core"
     )
     print(f"- Ray instance start-up: {t_ray_start:.1f} s (in (c))")
     print(f"- Ray files bit-identical to the local backend's: {'yes' if same else 'NO'}")
