@@ -50,6 +50,21 @@ def real_data() -> Path:
     return path
 
 
+@pytest.fixture(scope="session")
+def ray_instance():
+    """One local Ray instance of two CPUs for the tests of the Ray backend (``sim.parallel``),
+    shut down at the end of the session; skips, saying why, without the optional extra."""
+    ray = pytest.importorskip(
+        "ray", reason='Ray is an optional extra (pip install -e ".[ray]"); the Ray backend tests need it'
+    )
+    from sim import parallel
+
+    started = parallel.ray_init(2, None)
+    yield ray
+    if started:
+        ray.shutdown()
+
+
 def _yaw_quats(t: np.ndarray, rate_rad_s: float = 0.5) -> np.ndarray:
     """Level attitude yawing at a constant rate: q = (cos(psi/2), 0, 0, sin(psi/2))."""
     half = 0.5 * rate_rad_s * t

@@ -2,7 +2,8 @@
 worker killed mid-run leaves no partial file and the re-run completes the dataset.
 
 The tests that need Ray skip, saying so, when the optional extra is not installed
-(``pip install -e ".[ray]"``; CI installs it). They share one local Ray instance of two CPUs.
+(``pip install -e ".[ray]"``; CI installs it). They share one local Ray instance of two CPUs
+(the ``ray_instance`` fixture of ``tests/conftest.py``).
 """
 
 from __future__ import annotations
@@ -67,17 +68,6 @@ def local_dataset(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("local") / "ds"
     generate(root, CFG, workers=1, progress=False)
     return root
-
-
-@pytest.fixture(scope="module")
-def ray_instance():
-    ray = pytest.importorskip(
-        "ray", reason='Ray is an optional extra (pip install -e ".[ray]"); these tests need it'
-    )
-    started = parallel.ray_init(2, None)
-    yield ray
-    if started:
-        ray.shutdown()
 
 
 def test_ray_maps_every_job_and_reports_a_failing_one(ray_instance):

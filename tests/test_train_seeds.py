@@ -193,19 +193,6 @@ def test_failing_seed_keeps_the_others_and_rerun_completes_same_as_single_runs(
     assert len(err) == 1 and "another configuration (epochs 1 vs 2 here)" in err[0], err
 
 
-@pytest.fixture(scope="module")
-def ray_instance():
-    ray = pytest.importorskip(
-        "ray", reason='Ray is an optional extra (pip install -e ".[ray]"); this test needs it'
-    )
-    from sim import parallel
-
-    started = parallel.ray_init(2, None)
-    yield ray
-    if started:
-        ray.shutdown()
-
-
 def test_ray_backend_writes_the_same_models_as_the_local_one(ray_instance, sweep, reference, tmp_path):
     out = tmp_path / "ray"
     summary = train_seeds(
