@@ -96,6 +96,8 @@ from flightlog.errors import FlightLogError
 from flightlog.frames import rotation_from_wxyz
 from flightlog.storage import write_bytes_atomic
 
+from .json_safe import json_safe
+
 G = 9.80665
 #: Low-pass band of the acceleration comparison (Hz): the manoeuvres, not vibration.
 ACCEL_BAND_HZ = 2.0
@@ -1343,22 +1345,6 @@ def _atomic_write_text(path: Path, text: str) -> None:
     _atomic_write_bytes(path, lambda f: f.write(text.encode("utf-8")))
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        return None if not math.isfinite(float(x)) else float(x)
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x
-
-
 def write_report(summary: Mapping[str, Any], out_dir: Path) -> dict[str, Path]:
     """``report.md``, ``report.html`` (PNGs embedded) and ``summary.json`` in ``out_dir``."""
     blocks = report_blocks(summary)
@@ -1369,5 +1355,5 @@ def write_report(summary: Mapping[str, Any], out_dir: Path) -> dict[str, Path]:
     }
     _atomic_write_text(paths["markdown"], render_markdown(blocks))
     _atomic_write_text(paths["html"], render_html(blocks, out_dir))
-    _atomic_write_text(paths["json"], json.dumps(_jsonable(summary), indent=1, allow_nan=False) + "\n")
+    _atomic_write_text(paths["json"], json.dumps(json_safe(summary), indent=1, allow_nan=False) + "\n")
     return paths

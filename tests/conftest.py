@@ -65,6 +65,30 @@ def ray_instance():
         ray.shutdown()
 
 
+def replay_test_flight(t, accel, cmd, pos, vel, rng, source: str) -> Flight:
+    """A level flight for the gap replay's tests: ``imu`` (``accel`` and a small random gyro),
+    ``esc.command`` and ``mocap`` (position, velocity, level attitude) on one clock ``t``."""
+    q = np.tile([1.0, 0, 0, 0], (len(t), 1))
+    return Flight(
+        [
+            Stream(
+                "imu",
+                t,
+                {"accel": accel, "gyro": 0.01 * rng.standard_normal((len(t), 3))},
+                {"accel": "m/s^2", "gyro": "rad/s"},
+            ),
+            Stream("esc", t, {"command": cmd}, {"command": "1"}),
+            Stream(
+                "mocap",
+                t,
+                {"position": pos, "velocity": vel, "q": q},
+                {"position": "m", "velocity": "m/s", "q": "1"},
+            ),
+        ],
+        {"source": source},
+    )
+
+
 def _yaw_quats(t: np.ndarray, rate_rad_s: float = 0.5) -> np.ndarray:
     """Level attitude yawing at a constant rate: q = (cos(psi/2), 0, 0, sin(psi/2))."""
     half = 0.5 * rate_rad_s * t

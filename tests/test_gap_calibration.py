@@ -16,6 +16,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import replay_test_flight
 
 from eval.gap.replay import (
     accel_bias_of,
@@ -23,7 +24,7 @@ from eval.gap.replay import (
     fit_nominal,
     replay,
 )
-from flightlog import Flight, Stream
+from flightlog import Flight
 
 G = 9.80665
 K_T = 12.0  # m/s^2 per command^2
@@ -55,25 +56,7 @@ def synth_flight(seed: int, bias=BIAS, floor: bool = True, both_signs: bool = Tr
     f[:, 2] = np.where(air, -K_T * np.sum(cmd**2, 1), -G)
     f[:, 0] = np.where(air, -DRAG * vx, 0.0)
     f += np.asarray(bias)[None, :] + NOISE * rng.standard_normal(f.shape)
-    q = np.tile([1.0, 0, 0, 0], (len(t), 1))
-    fl = Flight(
-        [
-            Stream(
-                "imu",
-                t,
-                {"accel": f, "gyro": 0.01 * rng.standard_normal((len(t), 3))},
-                {"accel": "m/s^2", "gyro": "rad/s"},
-            ),
-            Stream("esc", t, {"command": cmd}, {"command": "1"}),
-            Stream(
-                "mocap",
-                t,
-                {"position": pos, "velocity": vel, "q": q},
-                {"position": "m", "velocity": "m/s", "q": "1"},
-            ),
-        ],
-        {"source": f"synthetic seed {seed}"},
-    )
+    fl = replay_test_flight(t, f, cmd, pos, vel, rng, f"synthetic seed {seed}")
     return fl if floor else fl.slice(6.0, 39.0)
 
 

@@ -13,6 +13,7 @@ import glob
 
 import numpy as np
 import pytest
+from conftest import replay_test_flight
 
 from eval.gap.localise import THRESHOLD, heatmap, localise
 from eval.gap.phases import segment_phases
@@ -54,25 +55,7 @@ def synth_flight(
     f += NOISE * rng.standard_normal(f.shape)
     f[:, 0] += np.where((t >= offset_span[0]) & (t < offset_span[1]), offset, 0.0)
     f[:, 2] += np.where((t >= tone_span[0]) & (t < tone_span[1]), tone * np.sin(2 * np.pi * 30.0 * t), 0.0)
-    q = np.tile([1.0, 0, 0, 0], (len(t), 1))
-    return Flight(
-        [
-            Stream(
-                "imu",
-                t,
-                {"accel": f, "gyro": 0.01 * rng.standard_normal((len(t), 3))},
-                {"accel": "m/s^2", "gyro": "rad/s"},
-            ),
-            Stream("esc", t, {"command": cmd}, {"command": "1"}),
-            Stream(
-                "mocap",
-                t,
-                {"position": pos, "velocity": vel, "q": q},
-                {"position": "m", "velocity": "m/s", "q": "1"},
-            ),
-        ],
-        {"source": f"synthetic seed {seed}"},
-    )
+    return replay_test_flight(t, f, cmd, pos, vel, rng, f"synthetic seed {seed}")
 
 
 @pytest.fixture(scope="module")

@@ -68,6 +68,7 @@ from flightlog import Flight
 from flightlog.errors import FlightLogError, FormatError
 from flightlog.readers import detect_format, read_flight
 
+from ..json_safe import json_safe
 from .localise import Localisation, band_filter, localise
 from .phases import motor_input, segment_phases
 from .replay import (
@@ -247,31 +248,14 @@ class Calibration:
 
     def to_summary(self) -> dict[str, Any]:
         return {
-            "model": None if self.model is None else _jsonable(self.model.to_dict()),
-            "params": _jsonable(self.params),
-            "noise": _jsonable(self.noise),
+            "model": None if self.model is None else json_safe(self.model.to_dict()),
+            "params": json_safe(self.params),
+            "noise": json_safe(self.noise),
             "not_fitted": dict(self.not_fitted),
             "fitted_on": list(self.fitted_on),
             "uncertainty": self.method,
             "n_boot": self.n_boot,
         }
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if np.isfinite(v) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, (str, int, bool)) or x is None:
-        return x
-    return str(x)
 
 
 def _model_vector(m: NominalModel, labels: Sequence[str]) -> dict[str, float]:
@@ -556,10 +540,10 @@ class Diagnosis:
         unexplained = bool(self.attribution.unexplained) if self.attribution is not None else True
         return {
             "calibration": self.calibration.to_summary(),
-            "localisation": _jsonable(self.localisation_summary()),
-            "attribution": _jsonable(attr),
+            "localisation": json_safe(self.localisation_summary()),
+            "attribution": json_safe(attr),
             "unexplained": unexplained,
-            "shrink": _jsonable(self.shrink),
+            "shrink": json_safe(self.shrink),
         }
 
     def skipped_channels(self) -> dict[str, str]:

@@ -98,6 +98,8 @@ from flightlog import Flight, load_flight, save_flight
 from flightlog.errors import ValidationError
 from flightlog.storage import write_bytes_atomic
 
+from ..json_safe import json_safe
+
 __all__ = [
     "OUTSIDE",
     "Case",
@@ -929,22 +931,7 @@ def _run_selftest(
     summary["nominal"] = model.to_dict()
     summary["runtime_s"] = round(time.time() - t0, 1)
     write_bytes_atomic(
-        root / "summary.json", (json.dumps(_clean(summary), indent=2, allow_nan=False) + "\n").encode()
+        root / "summary.json", (json.dumps(json_safe(summary), indent=2, allow_nan=False) + "\n").encode()
     )
     write_bytes_atomic(root / "confusion.png", confusion_png(summary))
     return summary
-
-
-def _clean(x: Any) -> Any:
-    """JSON-safe: non-finite floats as null, numpy scalars as Python numbers, tuples as lists."""
-    if isinstance(x, Mapping):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
