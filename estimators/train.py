@@ -626,15 +626,13 @@ def _check_architecture(name: str, init: LoadedNetwork, arch: dict[str, Any], fo
 
 
 # ------------------------------------------------------------------------------------- train
-def train(
-    dataset: str | Path,
-    out: str | Path,
-    cfg: TrainConfig | None = None,
-    log: Callable[[str], None] = print,
-    progress: bool = True,
-) -> dict[str, Any]:
-    """Train the configured networks on ``dataset`` into the folder ``out``; returns the metrics."""
-    cfg = cfg or TrainConfig()
+def check_training(
+    dataset: str | Path, cfg: TrainConfig
+) -> tuple[dict[str, dict[str, Any]], dict[str, LoadedNetwork], Dataset]:
+    """What :func:`train` checks before any work (networks, epochs, fraction, ``--features``,
+    ``--init``, device, the dataset's train and validation splits), raising one-line errors;
+    parses ``cfg.features`` in place. Returns the feature definitions, the networks to start from
+    and the dataset."""
     unknown = [n for n in cfg.nets if n not in NETWORKS]
     if unknown or not cfg.nets:
         raise TrainError(f"unknown network(s) {unknown} (have {', '.join(NETWORKS)})")
@@ -646,13 +644,27 @@ def train(
     definitions, inits = resolve_definitions(cfg)
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
         raise TrainError("--device cuda: torch sees no CUDA device on this machine")
-    torch.set_num_threads(cfg.threads or os.cpu_count() or 1)
-    torch.use_deterministic_algorithms(True, warn_only=True)
     ds = Dataset.open(dataset, verify=False)
     splits = ds.splits
     for need in ("train", "val"):
         if not splits.get(need):
             raise TrainError(f"{ds.root}: the manifest has no '{need}' flight (splits: {sorted(splits)})")
+    return definitions, inits, ds
+
+
+def train(
+    dataset: str | Path,
+    out: str | Path,
+    cfg: TrainConfig | None = None,
+    log: Callable[[str], None] = print,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Train the configured networks on ``dataset`` into the folder ``out``; returns the metrics."""
+    cfg = cfg or TrainConfig()
+    definitions, inits, ds = check_training(dataset, cfg)
+    torch.set_num_threads(cfg.threads or os.cpu_count() or 1)
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    splits = ds.splits
     out = make_folder(out)
     mhash = manifest_hash(ds)
     dataset_info = {"path": str(Path(dataset).resolve()), "manifest_hash": mhash}

@@ -150,13 +150,6 @@ def _comparable(config: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in config.items() if k not in _EXECUTION_KEYS}
 
 
-def _remove_staged(folder: Path) -> None:
-    """Leftovers of a killed writer (``flightlog.storage.write_bytes_atomic`` names them
-    ``.<name>.tmp-<pid>-<token>``)."""
-    for p in folder.glob(".*.tmp-*"):
-        p.unlink(missing_ok=True)
-
-
 def seed_status(folder: Path, config: dict[str, Any], manifest_hash: str) -> tuple[bool, str]:
     """``(complete, why not)`` of a seed folder for ``config``; :class:`SweepError` if it holds a
     complete model of another configuration or dataset (never overwritten)."""
@@ -206,21 +199,14 @@ def _threads_per_job(threads: int | None, backend: str, workers: int, jobs: int)
 
 
 def _precompute_features(dataset: Path, cfg, log: Callable[[str], None]) -> None:
-    """Fill the feature cache of every network's definition before the jobs start; also checks,
-    once, what every job would check (networks, --features, --init, dataset, splits)."""
-    from estimators.features import dataset_features
-    from estimators.networks import NETWORKS
-    from estimators.train import TrainError, resolve_definitions
-    from flightlog import Dataset
+    """Fill the feature cache of every network's definition before the jobs start, after the
+    checks every job would make (:func:`estimators.train.check_training`), made once."""
+    import dataclasses
 
-    unknown = [n for n in cfg.nets if n not in NETWORKS]
-    if unknown or not cfg.nets:
-        raise TrainError(f"unknown network(s) {unknown} (have {', '.join(NETWORKS)})")
-    definitions, _ = resolve_definitions(cfg)
-    ds = Dataset.open(dataset, verify=False)
-    for need in ("train", "val"):
-        if not ds.splits.get(need):
-            raise TrainError(f"{ds.root}: the manifest has no '{need}' flight (splits: {sorted(ds.splits)})")
+    from estimators.features import dataset_features
+    from estimators.train import check_training
+
+    definitions, _, ds = check_training(dataset, dataclasses.replace(cfg))
     if not cfg.cache:
         return
     for name, defn in definitions.items():
@@ -248,7 +234,7 @@ def train_seeds(
 
     from estimators.features import manifest_hash
     from flightlog import Dataset
-    from flightlog.storage import make_folder
+    from flightlog.storage import make_folder, remove_stale_temporaries
     from sim.parallel import JobFailed, check_backend, map_unordered
 
     seeds = list(seeds)
@@ -282,7 +268,7 @@ def train_seeds(
         for k in todo:
             folder = seed_folder(root, k)
             if folder.is_dir():
-                _remove_staged(folder)
+                remove_stale_temporaries(folder)
         sequential = backend == "local" and (workers <= 1 or len(todo) <= 1)
         jobs = [
             SeedJob(
@@ -325,7 +311,7 @@ def train_seeds(
             # every job has ended: what a killed worker staged is removed, finished seeds stay
             for k in todo:
                 if seed_folder(root, k).is_dir():
-                    _remove_staged(seed_folder(root, k))
+                    remove_stale_temporaries(seed_folder(root, k))
             raise
         log(f"trained {len(finished)} seed(s) in {time.perf_counter() - t_run:.1f} s")
         if failed:

@@ -163,6 +163,20 @@ def make_folder(path: str | os.PathLike[str]) -> Path:
 
 
 # ---------------------------------------------------------------------------------------- encoding
+def remove_stale_temporaries(folder: str | Path) -> int:
+    """Remove the staged files a killed writer left in ``folder`` (the ``.<name>.tmp-*`` of
+    :func:`save_flight`, :func:`write_bytes_atomic` and :meth:`flightlog.dataset.Dataset.write`);
+    returns how many. Only while no writer is at work there."""
+    n = 0
+    for p in Path(folder).glob(".*.tmp-*"):
+        try:
+            p.unlink()
+            n += 1
+        except OSError:
+            pass
+    return n
+
+
 def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically: a temporary file in the same folder, flushed to disk,
     then renamed over ``path``; on any failure the temporary file is removed and ``path`` is left

@@ -47,7 +47,7 @@ import numpy as np
 
 from flightlog.dataset import Dataset, split_ids
 from flightlog.errors import FormatError, ValidationError
-from flightlog.storage import DEFAULT_COMPRESSION
+from flightlog.storage import DEFAULT_COMPRESSION, remove_stale_temporaries
 from flightlog.storage import PRECISION_KEY as STORAGE_PRECISION_KEY
 
 from .pilots import (
@@ -435,17 +435,6 @@ def _job_label(job: tuple) -> str:
     return f"flight {job[3]}"
 
 
-def _remove_stale_temporaries(root: Path) -> int:
-    n = 0
-    for p in root.glob(".*.tmp-*"):
-        try:
-            p.unlink()
-            n += 1
-        except OSError:
-            pass
-    return n
-
-
 #: peak resident memory of a flight being flown, per second of flight (the truth at 1 kHz is
 #: 0.63 MB/s of it with the sensor biases, the sensor streams the rest): 0.96-1.03 MB measured as
 #: the peak RSS of ``fly_batch`` of 8 and of 4 three-minute manual flights with every sensor
@@ -574,7 +563,7 @@ def generate(
     # absolute: a Ray worker's working folder is not this one
     root = Path(out).absolute()
     ds = Dataset.create(root, cfg.to_dict(), exist_ok=True)
-    _remove_stale_temporaries(root)
+    remove_stale_temporaries(root)
     ids = flight_ids(cfg.flights)
     split_of = {
         fid: name for name, members in split_ids(ids, cfg.splits, seed=cfg.seed).items() for fid in members
@@ -617,7 +606,7 @@ def generate(
                 unrecorded, last = [], time.monotonic()
     except JobFailed:
         # every job has ended: what a killed worker staged is removed, the flights written stay
-        _remove_stale_temporaries(root)
+        remove_stale_temporaries(root)
         raise
     finally:
         # the flights finished are listed whatever stopped the run
