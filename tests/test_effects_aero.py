@@ -459,6 +459,24 @@ def test_terminal_speed_inverts_drag(axis):
     assert float(-drag.parasitic_drag(va, RHO)[axis]) == pytest.approx(1.5, rel=1e-12)
 
 
+def test_linear_drag_adds_minus_c_v_and_terminal_speed_solves_both():
+    lin = drag.ParasiticDragParams(cd_x=0.0, cd_y=0.0, cd_z=0.0, linear_x=0.6, linear_y=0.3, linear_z=0.9)
+    va = np.random.default_rng(3).normal(0.0, 3.0, (20, 3))
+    np.testing.assert_allclose(drag.parasitic_drag(va, RHO, lin), -va * [0.6, 0.3, 0.9], rtol=1e-12)
+    both = drag.ParasiticDragParams(linear_x=0.6, linear_y=0.3, linear_z=0.9)
+    np.testing.assert_allclose(
+        drag.parasitic_drag(va, RHO, both),
+        drag.parasitic_drag(va, RHO) + drag.parasitic_drag(va, RHO, lin),
+        rtol=1e-12,
+    )
+    for params in (lin, both):
+        v = drag.terminal_speed(1.5, 1, RHO, params)
+        assert float(-drag.parasitic_drag(np.array([0.0, v, 0.0]), RHO, params)[1]) == pytest.approx(1.5)
+    assert drag.terminal_speed(1.5, 1, RHO, lin) == pytest.approx(5.0)
+    with pytest.raises(ValidationError, match="linear_x"):
+        drag.ParasiticDragParams(linear_x=-0.1)
+
+
 def test_drag_off_and_bad_shape():
     assert np.all(drag.parasitic_drag(np.ones((4, 3)), RHO, on=False) == 0.0)
     with pytest.raises(ValidationError, match="air_velocity_body"):

@@ -322,6 +322,20 @@ def test_terminal_velocity_horizontal_push():
     )
 
 
+def test_linear_drag_gives_an_exponential_approach():
+    """Zero gravity, rotors stopped, no quadratic drag, a linear drag ``c`` along body y and a
+    constant push ``F``: ``v(t) = F / c (1 - exp(-c t / m))``."""
+    drag = {"cd_x": 0.0, "cd_y": 0.0, "cd_z": 0.0, "linear_y": 0.1}
+    veh = load_vehicle(overrides={"gravity": 0.0, "mass": 0.05, "drag": drag})
+    sim = Simulator(SimConfig(vehicle=veh))
+    sim.reset(0, position_ned=(0.0, 0.0, -50.0), yaw=0.0)
+    sim.external_force_frd[:] = (0.0, 0.2, 0.0)
+    truth = sim.run(lambda t, s: np.zeros(4), 2.0)["truth"]
+    v = truth["air_velocity"][:, 1]
+    np.testing.assert_allclose(v, 2.0 * (1.0 - np.exp(-2.0 * truth.t)), atol=2e-3)
+    np.testing.assert_allclose(truth["air_velocity"][:, [0, 2]], 0.0, atol=1e-9)
+
+
 # ------------------------------------------------------------------ effects off are zero
 def test_switched_off_effects_contribute_zero(manoeuvre, gust_config):
     on = evaluate_effects(manoeuvre, gust_config)
