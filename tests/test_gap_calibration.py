@@ -65,6 +65,9 @@ def test_bias_at_rest_given_back_and_drag_right():
     model = fit_nominal(flights)
     assert model.thrust_coefficient == pytest.approx(K_T, rel=0.005)
     assert model.linear_drag[0] == pytest.approx(DRAG, rel=0.05)
+    # flown along x only: y takes x's drag by the airframe's symmetry, not 0, and says so
+    assert model.drag_by_symmetry == "y" and model.linear_drag[1] == model.linear_drag[0]
+    assert fit_nominal(flights, fit_linear_drag=False).drag_by_symmetry == ""
     for s, b, src in zip((1, 2, 3), model.per_flight_accel_bias, model.accel_bias_source, strict=True):
         assert np.allclose(b, BIAS + 0.05 * s, atol=0.01), (b, s)
         assert src.endswith("at rest")

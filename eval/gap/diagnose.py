@@ -453,6 +453,12 @@ def calibrate(
         }
         if n_.startswith("linear_drag") and v == 0.0 and (len(b) == 0 or np.all(b == 0)):
             entry["note"] = "0: the calibration flights are too slow along this axis to tell it"
+        elif n_ == f"linear_drag_{base.drag_by_symmetry}":
+            other = "yx"["xy".index(base.drag_by_symmetry)]
+            entry["note"] = (
+                f"not flown along this axis: linear_drag_{other}'s value, by the airframe's symmetry "
+                "(a quad-x's rotor drag is the same along x and y)"
+            )
         params[n_] = entry
     # thrust response lag
     lags = [thrust_lag(lf.flight, base) for lf in usable]

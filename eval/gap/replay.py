@@ -28,7 +28,9 @@ the log::
   preset's areas and coefficients, at the air velocity ``R^T v`` (no wind: the nominal assumption),
   divided by the preset's mass; omitted without a preset.
 * ``d`` (1/s, per body axis): a linear drag per unit mass (the rotor H-force, linear in the
-  in-plane speed), fitted with ``k_T`` (it is 0 when the fit split has too little speed to tell).
+  in-plane speed), fitted with ``k_T`` (it is 0 when the fit split has too little speed to tell;
+  where one horizontal axis is flown and the other not, the other takes its value by the
+  airframe's symmetry, ``drag_by_symmetry``).
 * On the floor (phase ``floor`` of :func:`eval.gap.phases.segment_phases`) with thrust below the
   weight, the floor carries the rest: ``f_pred = R^T (0, 0, -g)``.
 * ``b`` (m/s^2, body FRD): the accelerometer's bias, added to the prediction where the specific
@@ -162,6 +164,9 @@ class NominalModel:
     rotor_height_offset: float = 0.0  # hub height above the floor when landed (gear), m
     fitted_on: list[str] = field(default_factory=list)
     per_flight_thrust_coefficient: list[float] = field(default_factory=list)
+    # a horizontal axis whose linear drag the fit flights do not tell ("x" or "y"), given the
+    # other axis' value by the airframe's symmetry (fit_nominal), or "" when both were fitted
+    drag_by_symmetry: str = ""
     notes: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
@@ -182,6 +187,7 @@ class NominalModel:
             "gyro_bias_between": list(self.gyro_bias_between),
             "motor_share": list(self.motor_share),
             "mass": self.mass,
+            "drag_by_symmetry": self.drag_by_symmetry,
             "parasitic_drag": self.drag_params is not None,
             "ground_effect": self.ground_effect_params is not None,
             "fitted_on": list(self.fitted_on),
@@ -906,9 +912,11 @@ def fit_nominal(
             full_rows[i]["source"] += "; z not identifiable (thrust without variation): 0"
             full_rows[i]["known"][2] = False
         # x, y: f_j = -d_j va_j + b_j
+        fitted = [False, False]
         for j in range(2):
             cols = []
             fit_dj = fit_linear_drag and np.percentile(np.abs(va[:, j]), 90) > min_speed_for_drag
+            fitted[j] = fit_dj
             if fit_dj:
                 cols.append(-va[:, j])
             sol, icpt, dropped = _ls_with_intercepts(cols, F[:, j], groups, free)
@@ -920,6 +928,14 @@ def fit_nominal(
             for i in dropped:
                 full_rows[i]["source"] += f"; {'xy'[j]} not identifiable (speed of one sign): 0"
                 full_rows[i]["known"][j] = False
+        if fitted[0] != fitted[1]:
+            # one horizontal axis flown, the other not (Neural-Fly's figure-8: body y speed 0.03
+            # m/s rms): the rotor drag of a quad-x, its larger part, is the same along x and y
+            # (the rotor H-force does not depend on the in-plane direction), so the unflown axis
+            # takes the flown one's value rather than 0, which would make a wind along it free
+            j = 0 if fitted[1] else 1
+            d[j] = d[1 - j]
+            model.drag_by_symmetry = "xy"[j]
         for r in full_rows:
             # the flight's own k: its z residual with the shared d_z and its own bias
             y = -(r["f"][:, 2] - (r["bias"][2] if r["free"] else 0.0)) - d[2] * r["va"][:, 2]
