@@ -7,16 +7,14 @@ One command, ``python bench/gap_downstream_real.py [--out DIR]``:
    The logs declare their fan speeds, so the claimed ``wind`` is a direction and a drag gain
    (:mod:`eval.gap.candidates.wind`), each flight at its own speed.
 2. **simulate** the ``neural-fly`` preset on the ``figure8_yz`` plan (the logs' vertical figure-8
-   and heading +90 deg, :func:`sim.dataset.make_plan`; ``aio generate``, same seeds and
-   plans for every set), its thrust per command made the logs' first: the preset's motor KV is a
-   guess, and the nominal model calibrated on the logs (``thrust_coefficient``, m/s^2 per
-   command^2) and on the preset's own flights differ (per rotor 8.96 against 6.2 at the guessed
-   670 rpm/V: a 2 m/s^2 error in z for every network), so the KV is scaled by the square root of
-   their ratio (thrust ~ (KV u)^2), checked by calibrating the scaled preset's flights again; then
-   (a) the nominal simulator; (b) with the claim as fitted, at the held-out
+   and heading +90 deg, :func:`sim.dataset.make_plan`; ``aio generate``, same seeds and plans for
+   every set), first made to calibrate as the logs do (:func:`eval.gap.transfer.match_preset`: the
+   diagnosis's nominal model, ``k_T`` and the linear drag ``d`` per body axis, fitted on the nowind
+   flights; the preset's motor KV and linear drag terms corrected until its own flights give the
+   same figures); then (a) that nominal simulator; (b) with the claim as fitted, at the held-out
    flights' declared 8.5 m/s (the claim's :meth:`Candidate.sim_config`: the wind along the fitted
-   direction, the airframe's drag coefficients times the fitted gain); (c) the same wind with the
-   nominal drag (gain 1), to see what the fitted gain adds.
+   direction, the drag times the fitted gain); (c) the same wind with the nominal drag (gain 1),
+   to see what the fitted gain adds.
 3. **train** the acceleration network on each (``aio train --nets acceleration --features
    motors=command,attitude=mocap,anemometer=none,battery=none``: the inputs the Neural-Fly logs
    carry), ``--seeds`` training seeds each, one thread.
@@ -28,19 +26,23 @@ Prints the table (mean and spread over the training seeds, and the RMSE of predi
 acceleration, the floor a network must beat) and writes ``DIR/downstream.json``. Not a speed
 benchmark. The real logs are read from ``$AIO_REAL_DATA`` or ``../shared/data/real``.
 
-Measured with the defaults (16 flights of 60 s per set, 60 epochs, seeds 0-2, 6 min): KV 670 ->
-883 rpm/V (thrust per command^2 8.70 against the logs' 8.96); RMSE mean over x, y, z: nominal
-1.286 +- 0.045, with the claim 1.144 +- 0.231 (ratio 0.89), the wind with the nominal drag
-1.230 +- 0.205, predicting zero 0.949 (x 0.198, y 0.870, z 1.779). Every pretraining is worse than
-predicting zero, so the comparison says nothing yet about the effect: the networks do not
-transfer to these logs. With the horizontal ``figure8`` plan instead it was the same (1.455,
-1.311, 1.393 against 0.949). Measured and not yet closed (with the horizontal plan): the
-sim-trained network's z prediction on a real flight varies by 0.05 m/s^2 against the log's
-1.8 m/s^2 and correlates at -0.81 with it (+0.65 on simulated flights); and the logs' motors are
-unequal (calibrated shares 0.256 / 0.260 / 0.236 / 0.247; hover commands 0.50 to 0.61 on one
-flight against equal ones on every simulated motor), inputs the network never saw in training.
-The preset's command law (thrust ~ command^2 through the DC motor model) against the logs' PX4
-mixer output is the next thing to check.
+Measured with the defaults (16 flights of 60 s per set, 60 epochs, seeds 0-2, 6 min 18 s): the
+claim on the fit split is the wind (-0.61, -4.16) m/s at 4.2 m/s, drag gain 1.11; the preset match
+goes from k_T 5.72, d (0.05, 0.05, -0.34) 1/s as written to 8.88, (0.235, 0.235, 0.175) against the
+logs' 8.96, (0.235, 0.235, 0.170) (KV 670 -> 897 rpm/V; linear drag 0.49, 0.49, 1.07 N per m/s).
+RMSE (m/s^2, mean over x, y, z, +- the spread over the training seeds) on the real 70wind flights:
+nominal 1.317 +- 0.096, with the claim 0.765 +- 0.022 (ratio 0.58; x 0.224, y 0.776, z 1.295), the
+wind with the nominal drag 0.844 +- 0.029, predicting zero 0.949 (x 0.198, y 0.870, z 1.779). The
+nominal pretraining on the real nowind flights, where there is no wind to miss: 0.506 +- 0.028
+against zero's 0.928: the networks transfer once the preset calibrates as the logs do. What is left
+in z: at 8.5 m/s the log's own residual force ``fa`` has a body-z mean of +2.4 to +3.0 N (down,
+about 1 m/s^2), which a horizontal wind does not give (the rotor model's translational lift even
+raises the thrust).
+
+Before the preset match (the KV scaled for ``k_T`` alone; the preset's drag 0.05 1/s against the
+logs' 0.235) and before the calibration's symmetric drag (``linear_drag_y`` at 0, so a north wind
+cost nothing and the fitted direction was 40 deg off, gain 1.72), every pretraining was worse than
+predicting zero (nominal 1.286, with the claim 1.144 +- 0.231).
 """
 
 from __future__ import annotations
@@ -78,20 +80,26 @@ def diagnose_neuralfly(root: Path):
     )
 
 
+def real_dataset(root: Path, out: Path, tag: str) -> Path:
+    """The real ``*_{tag}.csv`` flights as a dataset (links to the logs, in ``out`` only)."""
+    from flightlog.real_dataset import dataset_from_logs
+
+    links = out / f"real-{tag}"
+    links.mkdir(exist_ok=True)
+    for p in sorted(root.glob(f"*_{tag}.csv")):
+        if not (links / p.name).exists():
+            (links / p.name).symlink_to(p.resolve())
+    ds = out / f"real-{tag}-ds"
+    if not (ds / "manifest.json").exists():
+        dataset_from_logs(links, ds, (0.34, 0.33, 0.33), seed=0)
+    return ds
+
+
 def held_out_theta(claim) -> dict[str, float]:
     """The claimed wind at the held-out flights' declared speed (the direction as fitted)."""
     n, e = float(claim.params["wind_n"]), float(claim.params["wind_e"])
     k = HELD_OUT_SPEED / float(np.hypot(n, e))
     return {"wind_n": n * k, "wind_e": e * k, "drag_gain": float(claim.params.get("drag_gain", 1.0))}
-
-
-def thrust_coefficient(ds: Path) -> float:
-    """The nominal model's ``k_T`` calibrated on the flights of the dataset ``ds``."""
-    from eval.gap.replay import fit_nominal
-    from flightlog import Dataset
-
-    data = Dataset.open(ds, verify=False)
-    return float(fit_nominal([data.load(i) for i in data.ids()], vehicle="neural-fly").thrust_coefficient)
 
 
 def generate(out: Path, fragment: dict | None, flights: int, duration: float, seed: int) -> Path:
@@ -124,7 +132,6 @@ def main(argv: list[str] | None = None) -> int:
 
     from estimators.train import TrainConfig, train
     from eval.gap.candidates import CANDIDATES
-    from flightlog.real_dataset import dataset_from_logs
 
     t0 = time.perf_counter()
     root = real_root() / "neural-fly"
@@ -145,39 +152,34 @@ def main(argv: list[str] | None = None) -> int:
         f"{claim.params['wind_e']:.2f} m/s, drag gain {claim.params['drag_gain']:.2f}; "
         f"simulated at {HELD_OUT_SPEED} m/s: {theta}"
     )
-    # the held-out real flights as a dataset (links to the logs, in the output folder only)
-    links = out / "real-70wind"
-    links.mkdir(exist_ok=True)
-    for p in sorted(root.glob("*_70wind.csv")):
-        if not (links / p.name).exists():
-            (links / p.name).symlink_to(p.resolve())
-    real = out / "real-70wind-ds"
-    if not (real / "manifest.json").exists():
-        dataset_from_logs(links, real, (0.34, 0.33, 0.33), seed=0)
+    real = real_dataset(root, out, "70wind")
 
-    # the preset's thrust per command made the logs' (module docstring, step 2)
-    from sim.vehicle import load_vehicle
+    # the preset made to calibrate as the logs do (module docstring, step 2)
+    from eval.gap.transfer import figures_of, match_preset
 
-    kv0 = float(load_vehicle("neural-fly").motor.kv_rpm_per_volt)
-    k_real = float(d.calibration.model.thrust_coefficient)
-    k_pre = thrust_coefficient(generate(out / "sim-preset", None, 4, a.duration, a.sim_seed + 100))
-    kv, k_new = kv0, k_pre
-    for it in range(2):  # the motor's speed is not quite linear in KV: one correction more
-        kv = kv * float(np.sqrt(k_real / k_new))
-        base = {"vehicle": {"motor": {"kv_rpm_per_volt": kv}}}
-        k_new = thrust_coefficient(generate(out / f"sim-kv{it}", base, 4, a.duration, a.sim_seed + 100))
-    print(
-        f"thrust per command^2 (per rotor): logs {k_real:.3f}, preset {k_pre:.3f} at {kv0:g} rpm/V; "
-        f"KV {kv:.0f} rpm/V gives {k_new:.3f}"
-    )
+    lag = d.calibration.params.get("thrust_lag", {}).get("value")
+    target = figures_of(d.calibration.model, [(lag, 0.0)] if lag is not None else [])
+    match = match_preset(target, "neural-fly", PLAN, duration=a.duration, seed=a.sim_seed + 100, log=print)
+    base = match.fragment
     wind = CANDIDATES["wind"]
+
+    def with_wind(gain: float) -> dict:
+        frag = merged(base, wind.sim_config({**theta, "drag_gain": gain}, None))
+        # the gain scales the replay's whole drag (parasitic and calibrated linear), so the
+        # preset's linear terms as well as the coefficients sim_config scales
+        for k, v in base["vehicle"].get("drag", {}).items():
+            frag["vehicle"]["drag"][k] = gain * v
+        return frag
+
     sets = {
         "nominal (no wind)": base,
-        "with the claim (fitted gain)": merged(base, wind.sim_config(theta, None)),
-        "wind, nominal drag (gain 1)": merged(base, wind.sim_config({**theta, "drag_gain": 1.0}, None)),
+        "with the claim (fitted gain)": with_wind(float(theta["drag_gain"])),
+        "wind, nominal drag (gain 1)": with_wind(1.0),
     }
     seeds = [int(s) for s in a.seeds.split(",")]
+    nowind = real_dataset(root, out, "nowind")
     rows: dict[str, list[list[float]]] = {}
+    calm: list[list[float]] = []
     for i, (name, frag) in enumerate(sets.items()):
         sim = generate(out / f"sim-{i}", frag, a.flights, a.duration, a.sim_seed)
         rows[name] = []
@@ -190,6 +192,8 @@ def main(argv: list[str] | None = None) -> int:
                 train(sim, models, cfg, lambda m: None, False)
             rows[name].append(pretrained_on_real(models, real, None))
             print(f"  {name}, training seed {sd}: RMSE x/y/z {np.round(rows[name][-1], 3).tolist()} m/s^2")
+            if i == 0:
+                calm.append(pretrained_on_real(models, nowind, None))
 
     print(f"\nacceleration network on the real 70wind flights (8.5 m/s), RMSE m/s^2, {len(seeds)} seeds")
     print(f"  {'pretrained on':32s} {'x':>14s} {'y':>14s} {'z':>14s} {'mean':>14s}")
@@ -205,13 +209,21 @@ def main(argv: list[str] | None = None) -> int:
     cells = " ".join(f"{v:>14.3f}" for v in z)
     print(f"  {'(predicting zero acceleration)':32s} {cells} {np.mean(z):>14.3f}")
     summary["zero"] = {"rmse_xyz": z, "mean": float(np.mean(z))}
+    c = np.array(calm)
+    zc = pretrained_on_real(out / f"models-0-s{seeds[0]}", nowind, None, zero=True)
+    print(
+        f"  the nominal pretraining on the real nowind flights (no wind to miss): RMSE x/y/z "
+        f"{np.round(c.mean(axis=0), 3).tolist()} (mean {c.mean():.3f} +- {c.mean(axis=1).std():.3f}), "
+        f"predicting zero {np.round(zc, 3).tolist()} (mean {np.mean(zc):.3f})"
+    )
+    summary["nominal on nowind"] = {"rmse_xyz": c.tolist(), "mean": float(c.mean()), "zero": zc}
     base = summary["nominal (no wind)"]["mean"]
-    for name in [n for n in summary if n not in ("nominal (no wind)", "zero")]:
+    for name in [n for n in summary if n in sets and n != "nominal (no wind)"]:
         print(f"  ratio {name} / nominal: {summary[name]['mean'] / base:.3f}")
     result = {
         "claim": {"params": dict(claim.params), "heldout_explained": claim.heldout_explained},
         "simulated_theta": theta,
-        "thrust_per_command2": {"logs": k_real, "preset": k_pre, "kv_rpm_per_volt": kv, "scaled": k_new},
+        "preset_match": {"target": match.target, "reached": match.reached, "history": match.history},
         "sets": summary,
         "seconds": round(time.perf_counter() - t0, 1),
     }
