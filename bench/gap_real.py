@@ -104,6 +104,12 @@ def _print_common(d, top: int = 5) -> None:
     sh = d.shrink
     print(f"  shrink ({sh.get('metric')}):")
     print(f"    before {sh.get('before')}, after {sh.get('after')}, ratio {sh.get('ratio')}")
+    per = d.shrink_per_channel
+    if per:
+        on = ", ".join(f"{r['channel']} {r['before']:.2f} -> {r['after']:.2f}" for r in per if r["acts"])
+        off = ", ".join(f"{r['channel']} {r['before']:.2f}" for r in per if not r["acts"] and r["before"] > 1)
+        print(f"    per channel, where the claims act: {on or 'none'}")
+        print(f"    above the noise where they do not: {off or 'none'}")
 
 
 def _share_implied_loss(d, label: str, p: float = 2.0) -> list[float]:

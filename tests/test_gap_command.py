@@ -127,6 +127,17 @@ def test_attribution_names_the_loss_on_its_rotor(gap_run):
     assert c["params"]["thrust_loss"] == pytest.approx(LOSS, rel=0.2)
     assert s["shrink"]["ratio"] < 0.6
     assert s["unexplained"] is False
+    # the report's per-channel breakdown: the claim acts on the moments, which shrink; the motor
+    # shares are the replay's inputs, which no replayed effect changes
+    md = (out / "report.md").read_text()
+    section = md[md.index("Per channel (the same metric") :].splitlines()
+    rows = {
+        line.split("|")[1].strip(): line.strip("|").split("|") for line in section if line.startswith("| ")
+    }
+    acts, before, after = rows["moment_y"][1].strip(), float(rows["moment_y"][2]), float(rows["moment_y"][3])
+    assert acts == "yes" and before > 2.0 and after < 0.5 * before
+    share = rows["motor_share_m3"]
+    assert share[1].strip() == "no" and float(share[2]) == float(share[3]) > 2.0
 
 
 def _one_line_error(capsys) -> str:

@@ -291,6 +291,31 @@ def _fit_quiet(flights: Sequence[Flight], vehicle: str | None) -> NominalModel |
         return None
 
 
+def _per_channel_shrink(mod, before, after, reference) -> list[dict[str, Any]]:
+    """The shrink's metric channel by channel, over every channel of the held-out flights (not
+    only the claims' signature channels the headline figure pools): where the claims leave a
+    residual above the noise, e.g. a channel the claimed effect does not touch. Largest
+    ``after`` first."""
+    if not before:
+        return []
+    chans = sorted(set.intersection(*[set(r.channels) for r in list(before) + list(after)]))
+    rows = []
+    for ch in chans:
+        r = mod.shrink(before, after, channels=[ch], reference=reference)
+        if not np.isfinite(r["before"]):
+            continue
+        # whether the claims' signature reaches this channel at all (else after == before: e.g.
+        # the motor shares, which are the replay's inputs, or a moment a wind does not predict)
+        acts = any(
+            not np.array_equal(b.channels[ch].residual, a.channels[ch].residual)
+            for b, a in zip(before, after, strict=True)
+        )
+        rows.append(
+            {"channel": ch, "before": r["before"], "after": r["after"], "ratio": r["ratio"], "acts": acts}
+        )
+    return sorted(rows, key=lambda r: (not r["acts"], -r["after"]))
+
+
 def thrust_lag(
     flight: Flight, model: NominalModel, taus: np.ndarray | None = None
 ) -> tuple[float, float] | None:
@@ -529,6 +554,9 @@ class Diagnosis:
     skipped_files: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     stage_seconds: dict[str, float] = field(default_factory=dict)
+    # the shrink's metric channel by channel (_per_channel_shrink): the report's, not summary.json's
+    # (whose "shrink" keys are a contract)
+    shrink_per_channel: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def split_note(self) -> str:
@@ -708,6 +736,7 @@ def diagnose(
             kwargs["candidates"] = list(candidates)
         attribution = mod.attribute(fit_r, ho_r, model, **kwargs)
     stage("shrink")
+    per_channel: list[dict[str, Any]] = []
     if attribution is not None:
         after = mod.subtract(ho_r, attribution.claims, model)
         # the claims' signature channels (Attribution.shrink_channels, decided on the fit split),
@@ -718,10 +747,12 @@ def diagnose(
             or attribution.channels
         ) or (list(loc.channels) if loc is not None else None)
         shrink = dict(mod.shrink(ho_r, after, channels=chans, reference=ref_r))
+        per_channel = _per_channel_shrink(mod, ho_r, after, ref_r)
     elif mod is not None and ho_r:
         # nothing attributed (no nominal model): the held-out gap as it stands, nothing subtracted
         chans = list(loc.channels) if loc is not None else None
         shrink = dict(mod.shrink(ho_r, ho_r, channels=chans, reference=ref_r))
+        per_channel = _per_channel_shrink(mod, ho_r, ho_r, ref_r)
     else:
         metric, before = _weighted_rms(ho_r, cal.noise)
         shrink = {"metric": metric, "before": before, "after": None, "ratio": None}
@@ -742,6 +773,7 @@ def diagnose(
         skipped_files=skipped,
         notes=notes,
         stage_seconds=seconds,
+        shrink_per_channel=per_channel,
     )
 
 

@@ -335,6 +335,36 @@ def _blocks(diag, figures: dict[str, bytes]) -> list[tuple]:
             [[str(sh.get("metric")), _f(sh.get("before")), _f(sh.get("after")), _f(sh.get("ratio"))]],
         )
     )
+    per = getattr(diag, "shrink_per_channel", None) or []
+    if per:
+        acted = [r["channel"] for r in per if r.get("acts") and r["after"] > 1.0]
+        untouched = [r["channel"] for r in per if not r.get("acts") and r["before"] > 1.0]
+        text = (
+            "Per channel (the same metric, one channel at a time, every held-out channel; 1 is the "
+            "channel's noise level). Channels the claims act on, left above their noise: "
+            + (", ".join(acted) if acted else "none")
+            + ". Channels above their noise that the claims do not act on (a departure the claimed "
+            "effects do not predict, or a replay input such as the motor shares): "
+            + (", ".join(untouched) if untouched else "none")
+            + "."
+        )
+        b.append(("p", text))
+        b.append(
+            (
+                "table",
+                ["channel", "claims act on it", "before", "after", "ratio"],
+                [
+                    [
+                        r["channel"],
+                        "yes" if r.get("acts") else "no",
+                        _f(r["before"]),
+                        _f(r["after"]),
+                        _f(r["ratio"]),
+                    ]
+                    for r in per
+                ],
+            )
+        )
     skipped = diag.skipped_channels()
     if skipped:
         b.append(("h2", "Skipped channels"))
