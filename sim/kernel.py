@@ -652,6 +652,8 @@ def step_parts(
             hx = air[0] + (wy * pz - wz * py)
             hy = air[1] + (wz * px - wx * pz)
             hz = air[2] + (wx * py - wy * px)
+            if jet_w != 0.0 and extra[extension_fx.X_JET_TI] != 0.0:  # the jet's turbulence here
+                hz = hz + extension_fx.rotor_gust(extra, k, jet_w, qpos, i, vstate) * rot_wb[i, 2, 2]
             ipx[k] = hx
             ipy[k] = hy
             v_ip = math.sqrt(hx * hx + hy * hy)

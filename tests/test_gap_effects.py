@@ -362,6 +362,69 @@ def test_overhead_downwash_in_flight_pushes_the_commands_up_during_its_span():
     assert np.mean(air[in_span, 2]) < -1.0 and q.shape[0] > 0
 
 
+def test_wake_turbulence_modes_have_the_asked_statistics():
+    """Random Fourier modes (extension.pack_turbulence): unit variance, the rotors' correlation
+    rho, and over many draws the autocorrelation exp(-tau / T) (one draw of 24 modes scatters)."""
+    T, rho = 0.05, 0.4
+    t = np.arange(0.0, 400.0, 0.002)
+    lags = (0.05, 0.15)
+    acf = {lag: [] for lag in lags}
+    var, corr = [], []
+    for seed in range(30):
+        x = np.zeros(extension.N_EXTRA)
+        extension.pack_turbulence(x, 0.25, T, rho, seed)
+        xi = np.array([[extension.jet_turbulence(x, k, tt) for tt in t] for k in range(4)])
+        var.append(xi.var(axis=1))
+        corr.append(np.corrcoef(xi)[np.triu_indices(4, 1)])
+        for lag in lags:
+            n = int(round(lag / 0.002))
+            acf[lag].append(np.mean(xi[:, :-n] * xi[:, n:]) / np.mean(xi * xi))
+    # a mode slower than the record is not averaged out in one draw: the spread, not the mean
+    assert np.mean(var) == pytest.approx(1.0, abs=0.05) and np.min(var) > 0.6
+    assert np.mean(corr) == pytest.approx(rho, abs=0.05)
+    for lag in lags:
+        assert np.mean(acf[lag]) == pytest.approx(math.exp(-lag / T), abs=0.05)
+    with pytest.raises(ValueError, match="turbulence"):
+        extension.pack_turbulence(np.zeros(extension.N_EXTRA), 0.25, 0.0, rho, 0)
+
+
+def _gyro_band(flight, t0: float, t1: float) -> np.ndarray:
+    from scipy.signal import butter, sosfiltfilt
+
+    imu = flight["imu"]
+    fs = 1.0 / np.median(np.diff(imu.t))
+    g = sosfiltfilt(butter(4, [5.0, 20.0], "bandpass", fs=fs, output="sos"), np.asarray(imu["gyro"]), axis=0)
+    sel = (imu.t > t0) & (imu.t < t1)
+    return np.sqrt(np.mean(g[sel] ** 2, axis=0))
+
+
+def test_wake_turbulence_rolls_and_pitches_the_vehicle_in_its_span_only():
+    """Hover 2.5 m under the wake: with turbulence the gyro's 5-20 Hz band rises in roll and pitch
+    during the span (the rotors' thrust differences), not in yaw, and not outside the span;
+    the steady wake alone leaves it as it is."""
+    script = hover_script(duration=8.0)
+    start = script.land_at - 8.0
+    out = {}
+    for ti in (0.0, 0.25):
+        cfg = config_with(
+            "overhead_downwash",
+            position_ned=[0.0, 0.0, -3.5],
+            t_start=start + 3.0,
+            t_end=start + 7.5,
+            ramp=0.3,
+            turbulence_intensity=ti,
+        )
+        f = fly(script, config=cfg, seed=1)
+        tr = f["truth"]
+        rate = np.asarray(tr["angular_velocity"])[tr.t < start + 3.0]
+        out[ti] = (_gyro_band(f, start + 0.5, start + 2.5), _gyro_band(f, start + 3.5, start + 7.3), rate)
+    (before0, inside0, rate0), (before1, inside1, rate1) = out[0.0], out[0.25]
+    assert np.array_equal(rate0, rate1)  # the same flight until the span
+    assert np.all(inside0[:2] < 1.5 * before0[:2])
+    assert np.all(inside1[:2] > 4.0 * before1[:2])
+    assert inside1[2] < 2.0 * before1[2]
+
+
 # ------------------------------------------------------------------ sensor errors
 @pytest.fixture(scope="module")
 def manual_truth():

@@ -39,6 +39,20 @@ For the air around the body:
 
   ``B = 5.8``, ``S = 0.094`` (Pope's Table 5.1), ``g`` the time window; zero above the source.
   The time is the per-vehicle state ``vstate[:, 11]`` (:data:`sim.kernel.VS_TIME`).
+* ``air_jet_turbulence``: the jet's velocity fluctuations at each rotor, ``(I, T, rho, seed)``:
+  a round jet's axial turbulence intensity on its axis is ``u' / U_c ~ 0.25`` in the self-similar
+  region (Hussein, Capp and George 1994, J. Fluid Mech. 258: 0.27 at the centreline; Pope 2000,
+  Fig. 5.x), so the axial inflow of rotor ``k`` gets ``u'_k = I w xi_k(t)`` on top of the mean
+  ``w`` at the CoM (the fluctuations follow the local mean speed and the window). ``xi_k`` are
+  unit-variance processes with autocorrelation ``exp(-|tau| / T)`` (``T`` the eddies' turnover
+  time, the jet's half-width over its speed at our vehicle) and correlation ``rho`` between rotors
+  (eddies of the jet's width against the hub spacing): ``xi_k = sqrt(rho) a_0 + sqrt(1 - rho)
+  a_{k+1}``, each ``a_p(t) = sqrt(2 / N) sum_n cos(omega_n t + phi_pn)``, a sum of random Fourier
+  modes (Kraichnan 1970, Phys. Fluids 13: frequencies drawn from the spectrum, here the
+  half-Cauchy of scale ``1 / T``, whose characteristic function is the exponential; phases
+  uniform), ``N =`` :data:`N_MODES`, drawn once per flight from ``seed``. The thrust differences
+  they make between rotors give the vehicle the rolling and pitching a real wake gives it; the
+  CoM drag sees the mean only.
 * ``payload``: a point mass ``m_p`` on a cable of rest length ``L`` from the body point ``r_a``
   (one per flight), the cable an elastic tie of stiffness ``k`` and damping ``c`` that only pulls.
   With ``a = x + R r_a`` the attachment (world), ``d = p - a``, ``l = |d|``, ``e = d / l``::
@@ -82,7 +96,9 @@ Layout of the packed block (body FLU, what the kernel reads; :func:`pack`)
 ``X_IMB_ON``, ``X_PHASE0`` (4, rad: the blade angle is ``X_PHASE0 + vstate[:, 7:11]``, the state
 starting from zero), ``X_JET`` (1.0 with an air jet), ``X_JET_C`` (3, its source, world z up),
 ``X_JET_UJ``, ``X_JET_RW``, ``X_JET_T0``, ``X_JET_T1``, ``X_JET_RAMP``, ``X_PAY`` (1.0 with a
-tethered mass), ``X_PAY_M``, ``X_PAY_L``, ``X_PAY_K``, ``X_PAY_C``, ``X_PAY_R`` (3, FLU), ``X_PAY_G``.
+tethered mass), ``X_PAY_M``, ``X_PAY_L``, ``X_PAY_K``, ``X_PAY_C``, ``X_PAY_R`` (3, FLU), ``X_PAY_G``,
+``X_JET_TI`` (the turbulence intensity, 0 without), ``X_JET_RHO``, ``X_JET_OMEGA`` (``N_MODES``
+rad/s), ``X_JET_PHI`` (5 x ``N_MODES`` rad).
 """
 
 from __future__ import annotations
@@ -137,7 +153,14 @@ X_PAY_K = 42
 X_PAY_C = 43
 X_PAY_R = 44
 X_PAY_G = 47
-N_EXTRA = 48
+#: the air jet's turbulence (module docstring "air_jet_turbulence"): intensity, the rotors'
+#: correlation, then N_MODES angular frequencies (rad/s) and 5 x N_MODES phases (rad)
+X_JET_TI = 48
+X_JET_RHO = 49
+N_MODES = 24
+X_JET_OMEGA = 50
+X_JET_PHI = X_JET_OMEGA + N_MODES
+N_EXTRA = X_JET_PHI + 5 * N_MODES
 #: columns of the per-vehicle state the extension point uses (sim.kernel.N_VSTATE is their end)
 VS_PHASE = 7
 VS_TIME = 11
@@ -168,6 +191,8 @@ class KernelTerms:
     added_inertia: tuple[float, float, float] = (0.0, 0.0, 0.0)
     #: ``(c_n, c_e, c_d, U_j, R_w, t_0, t_1, tau)`` of a downward air jet, or None (module docstring)
     air_jet: tuple[float, ...] | None = None
+    #: ``(I, T, rho, seed)`` of the jet's turbulence at the rotors, or None (module docstring)
+    air_jet_turbulence: tuple[float, ...] | None = None
     #: ``(m_p, L, k, c, r_a (3, FRD))`` of a tethered point mass, or None (module docstring)
     payload: tuple[float, ...] | None = None
 
@@ -274,6 +299,8 @@ def pack(vehicle, names: Iterable[str] = ()) -> np.ndarray:
             x[X_JET_T0] = t0
             x[X_JET_T1] = t1
             x[X_JET_RAMP] = max(tau, 1e-9)
+            if t.air_jet_turbulence is not None and float(t.air_jet_turbulence[0]) > 0.0:
+                pack_turbulence(x, *t.air_jet_turbulence)
         if t.payload is not None:
             payloads += 1
             if payloads > 1:
@@ -289,6 +316,56 @@ def pack(vehicle, names: Iterable[str] = ()) -> np.ndarray:
     x[X_IMB_ON] = 1.0 if np.any(x[X_IMB : X_IMB + 4] != 0.0) else 0.0
     x[X_PHASE0 : X_PHASE0 + 4] = phase
     return x
+
+
+#: the turbulence's highest mode frequency, rad/s (200 Hz: the physics step's Nyquist at 800 Hz
+#: is 400 Hz; the rotors' lag filters far below)
+TURBULENCE_OMEGA_MAX = 2.0 * math.pi * 200.0
+
+
+def pack_turbulence(x: np.ndarray, intensity: float, time_scale: float, rho: float, seed: float) -> None:
+    """Write the air jet's turbulence (module docstring) into the packed block ``x``: modes from
+    ``numpy.random.default_rng(seed)``; ``time_scale`` > 0 s, ``rho`` in [0, 1]."""
+    if not (time_scale > 0.0 and 0.0 <= rho <= 1.0 and intensity >= 0.0):
+        raise ValueError(
+            f"air jet turbulence: needs intensity >= 0, time scale > 0 and 0 <= rho <= 1, got "
+            f"{intensity}, {time_scale}, {rho}"
+        )
+    rng = np.random.default_rng(int(seed))
+    # half-Cauchy of scale 1/T by inversion, below TURBULENCE_OMEGA_MAX
+    u_max = 2.0 / math.pi * math.atan(TURBULENCE_OMEGA_MAX * time_scale)
+    u = rng.uniform(0.0, u_max, N_MODES)
+    x[X_JET_TI] = intensity
+    x[X_JET_RHO] = rho
+    x[X_JET_OMEGA : X_JET_OMEGA + N_MODES] = np.tan(0.5 * math.pi * u) / time_scale
+    x[X_JET_PHI : X_JET_PHI + 5 * N_MODES] = rng.uniform(0.0, 2.0 * math.pi, 5 * N_MODES)
+
+
+@core
+def _modes(x, p, t):  # pragma: no cover - compiled
+    acc = 0.0
+    for n in range(N_MODES):
+        acc += math.cos(x[X_JET_OMEGA + n] * t + x[X_JET_PHI + p * N_MODES + n])
+    return acc * math.sqrt(2.0 / N_MODES)
+
+
+@core
+def jet_turbulence(x, k, t):  # pragma: no cover - compiled
+    """``xi_k(t)``, the unit-variance fluctuation of rotor ``k`` (module docstring); 0 without."""
+    if x[X_JET_TI] == 0.0:
+        return 0.0
+    rho = x[X_JET_RHO]
+    return math.sqrt(rho) * _modes(x, 0, t) + math.sqrt(1.0 - rho) * _modes(x, k + 1, t)
+
+
+@core
+def rotor_gust(x, k, jet_w, qpos, i, vstate):  # pragma: no cover - compiled
+    """``u'_k = I w xi_k(t)`` (m/s, down) at rotor ``k`` of vehicle ``i``, from the mean jet
+    speed ``jet_w`` at its CoM (module docstring); 0 without turbulence or outside the jet."""
+    if x[X_JET_TI] == 0.0 or jet_w == 0.0:
+        return 0.0
+    t = vstate[i, VS_TIME] if vstate.shape[1] > VS_TIME else 0.0
+    return x[X_JET_TI] * jet_w * jet_turbulence(x, k, t)
 
 
 # ------------------------------------------------------------------ the compiled dispatcher

@@ -18,7 +18,15 @@ and the axial inflow ``v_axial`` of each rotor drops (a descent through the air)
 thrust at the same speed (BEMT, :mod:`sim.effects.rotor`): the controller raises the commands.
 Evaluated at the CoM for the whole vehicle (the jet's width ``r_h`` at 1 m, ~0.1 m, is of the order
 of the hub distance; not resolved per rotor). A real second vehicle moves, and its wake meanders
-and is unsteady; this is the steady, mean wake. The NeuroMHE downwash flights are this case.
+and is unsteady: ``turbulence_intensity`` (default 0, the steady mean wake) adds the wake's
+velocity fluctuations at each rotor (:mod:`sim.effects.extension`, ``air_jet_turbulence``: random
+Fourier modes of autocorrelation ``exp(-|tau| / T)``), with ``T = r_h / U_c`` and the rotors'
+correlation ``rho = exp(-d / r_h)`` (``d`` the mean distance between adjacent hubs) at the depth
+``turbulence_depth`` below the source (where our vehicle flies: 2 m in the default geometry).
+0.25 is a round jet's measured axial intensity on its axis (Hussein, Capp and George 1994: 0.27).
+The thrust differences between the rotors roll and pitch the vehicle: in a simulated hover 2 m
+under a 0.5 kg vehicle they raise the gyro's 5-20 Hz band (``tests/test_gap_effects.py``). The
+NeuroMHE downwash flights are this case.
 """
 
 from __future__ import annotations
@@ -26,10 +34,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .extension import KernelTerms, register_kernel_effect
+from .extension import JET_B, JET_S, KernelTerms, register_kernel_effect
 from .registry import param
 
-__all__ = ["OverheadDownwashParams", "jet_exit", "overhead_downwash_terms"]
+__all__ = ["OverheadDownwashParams", "jet_exit", "overhead_downwash_terms", "turbulence_scales"]
 
 
 @dataclass(frozen=True)
@@ -50,11 +58,19 @@ class OverheadDownwashParams:
     ramp: float = param(1.0, unit="s")
     rho: float = param(1.225, unit="kg/m^3")
     gravity: float = param(9.80665, unit="m/s^2")
+    turbulence_intensity: float = param(0.0, unit="1")
+    turbulence_depth: float = param(2.0, unit="m")
+    turbulence_seed: int = param(0, unit="1")
 
     def __post_init__(self) -> None:
         if not (self.mass > 0.0 and self.disc_area > 0.0 and self.rho > 0.0 and self.ramp > 0.0):
             raise ValueError(
                 f"OverheadDownwashParams: mass, disc_area, rho and ramp must be > 0, got {self!r}"
+            )
+        if not (self.turbulence_intensity >= 0.0 and self.turbulence_depth > 0.0):
+            raise ValueError(
+                "OverheadDownwashParams: turbulence_intensity must be >= 0 and turbulence_depth > 0, "
+                f"got {self.turbulence_intensity}, {self.turbulence_depth}"
             )
 
 
@@ -64,10 +80,32 @@ def jet_exit(p: OverheadDownwashParams) -> tuple[float, float]:
     return 2.0 * v_h, math.sqrt(p.disc_area / math.pi) / math.sqrt(2.0)
 
 
-def overhead_downwash_terms(p: OverheadDownwashParams, vehicle) -> KernelTerms:
-    """The kernel terms: the air jet of the vehicle overhead."""
+def turbulence_scales(p: OverheadDownwashParams, vehicle) -> tuple[float, float]:
+    """``(T, rho)`` of the wake's turbulence at ``turbulence_depth`` (module docstring): the
+    half-width over the centreline speed, and ``exp(-d / r_h)`` for the vehicle's hub spacing."""
+    import numpy as np
+
     u_j, r_w = jet_exit(p)
-    return KernelTerms(air_jet=(*p.position_ned, u_j, r_w, p.t_start, p.t_end, p.ramp))
+    z = p.turbulence_depth
+    core_len = JET_B * 2.0 * r_w
+    u_c = u_j if z <= core_len else u_j * core_len / z
+    r_h = max(r_w, JET_S * z)
+    pos = np.asarray(vehicle.rotor_positions_frd, float)
+    d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
+    adjacent = float(np.mean(np.sort(d, axis=1)[:, 1]))  # each hub's nearest neighbour
+    return r_h / u_c, math.exp(-adjacent / r_h)
+
+
+def overhead_downwash_terms(p: OverheadDownwashParams, vehicle) -> KernelTerms:
+    """The kernel terms: the air jet of the vehicle overhead, and its turbulence when asked."""
+    u_j, r_w = jet_exit(p)
+    turb = None
+    if p.turbulence_intensity > 0.0:
+        time_scale, rho = turbulence_scales(p, vehicle)
+        turb = (p.turbulence_intensity, time_scale, rho, p.turbulence_seed)
+    return KernelTerms(
+        air_jet=(*p.position_ned, u_j, r_w, p.t_start, p.t_end, p.ramp), air_jet_turbulence=turb
+    )
 
 
 register_kernel_effect(
