@@ -430,6 +430,15 @@ def neuromhe(out: Path, boot: int) -> None:
     print(f"NeuroMHE ({len(refs)} plain flights as reference, {len(dw)} downwash flights)")
     _print_calibration(d)
     _print_common(d)
+    for n in d.notes:
+        if "span" in n:
+            print(f"  note: {n}")
+    for t in d.attribution.tried if d.attribution else []:
+        ps = ", ".join(f"{k} {v:.3g}" for k, v in t["params"].items())
+        print(
+            f"  tried {t['effect']} ({ps}): span signature explained, fit {t['fit_explained']:.3f}, "
+            f"held out {t['heldout_explained']:.3f}; cells {'; '.join(t['decided_by'])}"
+        )
     loc = d.localisation
     for r in d.fit + d.heldout:
         folder = r.name.rstrip("/").split("/")[-1]

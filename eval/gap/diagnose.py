@@ -291,6 +291,14 @@ def _fit_quiet(flights: Sequence[Flight], vehicle: str | None) -> NominalModel |
         return None
 
 
+def _t0(name: str, sp) -> float:
+    """The start time of the diagnosed flight ``name`` (for times in a note), 0 when not found."""
+    for lf in sp.fit + sp.heldout:
+        if lf.name == name:
+            return float(lf.flight.t_start)
+    return 0.0
+
+
 def _per_channel_shrink(mod, before, after, reference) -> list[dict[str, Any]]:
     """The shrink's metric channel by channel, over every channel of the held-out flights (not
     only the claims' signature channels the headline figure pools): where the claims leave a
@@ -724,10 +732,41 @@ def diagnose(
     stage("attribute")
     mod, why = _attribution_api()
     attribution = None
+    span_shrink: dict[str, Any] = {}
     if mod is None:
         notes.append(why)
     elif model is None:
-        notes.append("attribution not run: no nominal model (no motor stream to replay)")
+        from sim.vehicle import vehicle_presets
+
+        spans = None
+        if loc is not None and vehicle in vehicle_presets():
+            from . import signature as sig
+
+            spans = sig.attribute_spans(
+                sig.span_inputs(fit_r, loc.spans),
+                sig.span_inputs(ho_r, loc.spans),
+                vehicle,
+                candidates=candidates,
+                seed=seed,
+            )
+        if spans is None or not (spans.fit or spans.heldout):
+            notes.append(
+                "attribution not run: no nominal model (no motor stream to replay), and no departure "
+                "span on the gyro or accelerometer to compare with simulated ones"
+                + ("" if vehicle in vehicle_presets() else f" (no vehicle preset {vehicle!r} to fly)")
+            )
+        else:
+            attribution = sig.as_attribution(spans)
+            span_shrink = sig.shrink_of(spans)
+            notes.append(
+                "attribution by the departure spans' signatures against simulated ones (no motor "
+                "stream to replay; eval.gap.signature): "
+                + "; ".join(
+                    f"{s.flight} {s.t_start - _t0(s.flight, sp):.1f}-{s.t_end - _t0(s.flight, sp):.1f} s"
+                    for s in spans.fit + spans.heldout
+                )
+            )
+            notes.extend(spans.notes)
     else:
         kwargs: dict[str, Any] = {"reference": ref_r, "seed": seed, "n_boot": attribution_boot}
         if rmap is not None:
@@ -737,7 +776,9 @@ def diagnose(
         attribution = mod.attribute(fit_r, ho_r, model, **kwargs)
     stage("shrink")
     per_channel: list[dict[str, Any]] = []
-    if attribution is not None:
+    if attribution is not None and model is None:
+        shrink = span_shrink
+    elif attribution is not None:
         after = mod.subtract(ho_r, attribution.claims, model)
         # the claims' signature channels (Attribution.shrink_channels, decided on the fit split),
         # else the gap's channels (Attribution.gap_channels), not every candidate's
