@@ -29,8 +29,14 @@ must-shows of issue 17, printed as they come out.
   ``1 - sum |fa/m - d|^2 / sum |fa/m|^2`` (``d`` the claims' specific-force delta rotated to NED).
 * **NeuroMHE**: reference the plain folders; diagnosed the ``_downwash`` ones (no motor stream in
   these exports: no nominal force model, so the channels are the accelerometer against the
-  kinematics and the gyro); the claims, and the departure spans against the authors' downwash
-  window (:data:`bench.gap_localise.AUTHORS_DOWNWASH_S`).
+  kinematics and the gyro, and the attribution compares each flight's strongest departure span
+  with the span candidates' simulated signatures, :mod:`eval.gap.signature`); the claims, and the
+  departure spans against the authors' downwash window (:data:`bench.gap_localise.AUTHORS_DOWNWASH_S`).
+  Measured: ``overhead_downwash`` with its turbulence claimed on DMHE_downwash's span 12.7-22.1 s
+  (the authors': 12.3-21.3 s), span signature explained 0.80 at a wake speed of 13.6 m/s (through
+  the preset's model: 2 m below the source, the preset's mass and controller), shrink ratio 0.45;
+  nothing held out: Baseline_samegain_downwash's strongest span, 2.4-21.8 s, covers its whole
+  airborne time, so it has no outside to compare with.
 
 Reports (``report.html``, ``report.md``, ``summary.json`` per case) go to ``--out`` (default
 ``/tmp/gap_real``). The real logs are read from ``$AIO_REAL_DATA`` or ``../shared/data/real``.

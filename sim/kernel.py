@@ -636,6 +636,9 @@ def step_parts(
         if extra_on:  # the extension point's downward air jet (sim.effects.extension)
             jet_w = extension_fx.air_jet_down(extra, qpos, i, vstate)
             rz = rz + jet_w
+            if jet_w != 0.0 and extra[extension_fx.X_JET_TI] != 0.0:  # the jet's lateral gusts
+                rx = rx - extension_fx.lateral_gust(extra, 0, jet_w, vstate, i)
+                ry = ry - extension_fx.lateral_gust(extra, 1, jet_w, vstate, i)
         for c in range(3):
             row[C_WIND + c] = wind[i, c]
             air[c] = rx * rot_wb[i, 0, c] + ry * rot_wb[i, 1, c] + rz * rot_wb[i, 2, c]

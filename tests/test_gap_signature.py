@@ -64,8 +64,12 @@ def test_the_turbulent_wake_is_named_with_its_speed(named):
     # a candidate without a span is not flown: it cannot make one
     why = {t["effect"]: t.get("why", "") for t in named.tried}
     assert "no t_start, t_end" in why["wind"]
-    # the roll and pitch rates in 5-20 Hz are among the cells that decided
-    assert any(d.startswith(("gyro_x 5-20", "gyro_y 5-20")) for d in c["decided_by"])
+    # the wake rolls and pitches the vehicle: the 5-20 Hz rates rise inside the span, not yaw
+    s = named.heldout[0]
+    rise = {k: s.cells[k] / s.scale[k] for k in s.cells}
+    assert rise[("gyro_x", "5-20")] > 1.0 and rise[("gyro_y", "5-20")] > 1.0
+    assert abs(rise[("gyro_z", "5-20")]) < 0.5 * rise[("gyro_x", "5-20")]
+    assert len(c["decided_by"]) == 4
     at = sig.as_attribution(named)
     assert at.claims[0].effect == "overhead_downwash" and at.claims[0].confidence == 1.0
     sh = sig.shrink_of(named)

@@ -35,9 +35,14 @@ Stages (:data:`STAGES`, each reported to ``progress``):
 6. **attribute** -- :func:`eval.gap.attribute.attribute` on the fit / held-out splits, with the
    reference replays for the noise levels and the rotor labels of the logs
    (:func:`eval.gap.rotors.rotor_map`). When that module is not importable, the stage is skipped
-   and :attr:`Diagnosis.notes` says "attribution unavailable"; no claim is made.
+   and :attr:`Diagnosis.notes` says "attribution unavailable"; no claim is made. Flights without
+   a motor stream have no nominal model to replay: their strongest departure spans are compared
+   with the span candidates' simulated signatures instead (:mod:`eval.gap.signature`, the vehicle
+   preset flown in the simulator).
 7. **shrink** -- the held-out residual before and after subtracting the claimed effects' deltas
-   (:func:`eval.gap.attribute.subtract`, :func:`eval.gap.attribute.shrink`).
+   (:func:`eval.gap.attribute.subtract`, :func:`eval.gap.attribute.shrink`); per channel in
+   :attr:`Diagnosis.shrink_per_channel`; without motors the span signatures' distance
+   (:func:`eval.gap.signature.shrink_of`).
 
 :meth:`Diagnosis.summary` is the ``summary.json`` of issue 17 item 8, exactly the keys
 ``calibration, localisation, attribution, unexplained, shrink``.

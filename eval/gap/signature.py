@@ -312,21 +312,22 @@ def span_inputs(results: Sequence[ReplayResult], spans) -> list[tuple[ReplayResu
 def as_attribution(sa: SpanAttribution):
     """The :class:`eval.gap.attribute.Attribution` of a span attribution (the claims as
     :class:`~eval.gap.attribute.Claim`; ``confidence``: the share of the flights whose own match
-    with the fitted strength reaches :data:`MIN_EXPLAINED`)."""
+    with the fitted strength reaches :data:`MIN_EXPLAINED`; ``heldout_explained`` NaN when no
+    flight was held out, the claim then resting on ``fit_explained``)."""
     from .attribute import Attribution, Claim
 
     claims = []
     for c in sa.claims:
         per = c.get("per_flight", [])
         conf = float(np.mean([x >= MIN_EXPLAINED for x in per])) if per else float("nan")
-        ho = c["heldout_explained"]
         claims.append(
             Claim(
                 effect=c["effect"],
                 params=dict(c["params"]),
                 rotor=None,
                 rotor_index=None,
-                heldout_explained=float(ho if np.isfinite(ho) else c["fit_explained"]),
+                # NaN (null in summary.json) when nothing was held out: the fit's figure is not one
+                heldout_explained=float(c["heldout_explained"]),
                 confidence=conf,
                 param_ci={},
                 decided_by=list(c["decided_by"]),

@@ -51,8 +51,10 @@ For the air around the body:
   modes (Kraichnan 1970, Phys. Fluids 13: frequencies drawn from the spectrum, here the
   half-Cauchy of scale ``1 / T``, whose characteristic function is the exponential; phases
   uniform), ``N =`` :data:`N_MODES`, drawn once per flight from ``seed``. The thrust differences
-  they make between rotors give the vehicle the rolling and pitching a real wake gives it; the
-  CoM drag sees the mean only.
+  they make between rotors give the vehicle the rolling and pitching a real wake gives it. The
+  lateral fluctuations (world x and y, the same spectrum, intensity :data:`LATERAL_RATIO` ``I``,
+  one value for the whole vehicle: ``a_5``, ``a_6``) move the air the airframe and the rotors
+  see in the plane (drag, H-force, the rotors' edgewise flow).
 * ``payload``: a point mass ``m_p`` on a cable of rest length ``L`` from the body point ``r_a``
   (one per flight), the cable an elastic tie of stiffness ``k`` and damping ``c`` that only pulls.
   With ``a = x + R r_a`` the attachment (world), ``d = p - a``, ``l = |d|``, ``e = d / l``::
@@ -98,7 +100,7 @@ starting from zero), ``X_JET`` (1.0 with an air jet), ``X_JET_C`` (3, its source
 ``X_JET_UJ``, ``X_JET_RW``, ``X_JET_T0``, ``X_JET_T1``, ``X_JET_RAMP``, ``X_PAY`` (1.0 with a
 tethered mass), ``X_PAY_M``, ``X_PAY_L``, ``X_PAY_K``, ``X_PAY_C``, ``X_PAY_R`` (3, FLU), ``X_PAY_G``,
 ``X_JET_TI`` (the turbulence intensity, 0 without), ``X_JET_RHO``, ``X_JET_OMEGA`` (``N_MODES``
-rad/s), ``X_JET_PHI`` (5 x ``N_MODES`` rad).
+rad/s), ``X_JET_PHI`` (``N_PROCESSES`` x ``N_MODES`` rad).
 """
 
 from __future__ import annotations
@@ -154,13 +156,17 @@ X_PAY_C = 43
 X_PAY_R = 44
 X_PAY_G = 47
 #: the air jet's turbulence (module docstring "air_jet_turbulence"): intensity, the rotors'
-#: correlation, then N_MODES angular frequencies (rad/s) and 5 x N_MODES phases (rad)
+#: correlation, then N_MODES angular frequencies (rad/s) and N_PROCESSES x N_MODES phases (rad)
 X_JET_TI = 48
 X_JET_RHO = 49
 N_MODES = 24
+N_PROCESSES = 7  # the common axial part, one per rotor, two lateral (world x, y)
 X_JET_OMEGA = 50
 X_JET_PHI = X_JET_OMEGA + N_MODES
-N_EXTRA = X_JET_PHI + 5 * N_MODES
+N_EXTRA = X_JET_PHI + N_PROCESSES * N_MODES
+#: lateral over axial turbulence intensity on a round jet's axis (Hussein, Capp and George 1994:
+#: about 0.21 radial and azimuthal against 0.27 axial)
+LATERAL_RATIO = 0.8
 #: columns of the per-vehicle state the extension point uses (sim.kernel.N_VSTATE is their end)
 VS_PHASE = 7
 VS_TIME = 11
@@ -338,7 +344,7 @@ def pack_turbulence(x: np.ndarray, intensity: float, time_scale: float, rho: flo
     x[X_JET_TI] = intensity
     x[X_JET_RHO] = rho
     x[X_JET_OMEGA : X_JET_OMEGA + N_MODES] = np.tan(0.5 * math.pi * u) / time_scale
-    x[X_JET_PHI : X_JET_PHI + 5 * N_MODES] = rng.uniform(0.0, 2.0 * math.pi, 5 * N_MODES)
+    x[X_JET_PHI : X_JET_PHI + N_PROCESSES * N_MODES] = rng.uniform(0.0, 2.0 * math.pi, N_PROCESSES * N_MODES)
 
 
 @core
@@ -356,6 +362,16 @@ def jet_turbulence(x, k, t):  # pragma: no cover - compiled
         return 0.0
     rho = x[X_JET_RHO]
     return math.sqrt(rho) * _modes(x, 0, t) + math.sqrt(1.0 - rho) * _modes(x, k + 1, t)
+
+
+@core
+def lateral_gust(x, j, jet_w, vstate, i):  # pragma: no cover - compiled
+    """The lateral fluctuation (m/s, world x for ``j = 0``, y for 1) of the air at vehicle ``i``:
+    ``LATERAL_RATIO I w a_{5+j}(t)`` (module docstring); 0 without turbulence or outside the jet."""
+    if x[X_JET_TI] == 0.0 or jet_w == 0.0:
+        return 0.0
+    t = vstate[i, VS_TIME] if vstate.shape[1] > VS_TIME else 0.0
+    return LATERAL_RATIO * x[X_JET_TI] * jet_w * _modes(x, 5 + j, t)
 
 
 @core
