@@ -45,6 +45,13 @@ def config_with(name: str, **params) -> SimConfig:
     return SimConfig(vehicle=vehicle).with_effects(**{name: True})
 
 
+def wake_config(t_start: float, t_end: float, **params) -> SimConfig:
+    """The overhead wake 2.5 m above the 1 m hover point over ``[t_start, t_end]`` (0.3 s ramps)."""
+    return config_with(
+        "overhead_downwash", position_ned=[0.0, 0.0, -3.5], t_start=t_start, t_end=t_end, ramp=0.3, **params
+    )
+
+
 def steady(flight, script: FlightScript, field: str, span: float = 1.3) -> np.ndarray:
     """Mean of a truth field over the last ``span`` s of the hover before the landing."""
     tr = flight["truth"]
@@ -340,13 +347,7 @@ def test_rotor_imbalance_shakes_the_body_at_the_rotor_frequency():
 def test_overhead_downwash_in_flight_pushes_the_commands_up_during_its_span():
     script = hover_script(duration=5.0)
     plan_start = script.land_at - 5.0
-    cfg = config_with(
-        "overhead_downwash",
-        position_ned=[0.0, 0.0, -3.5],
-        t_start=plan_start + 1.5,
-        t_end=plan_start + 4.0,
-        ramp=0.3,
-    )
+    cfg = wake_config(plan_start + 1.5, plan_start + 4.0)
     flight = fly(script, config=cfg, seed=1)
     tr = flight["truth"]
     cmd = np.asarray(tr["motor_command"]).mean(axis=1)
@@ -406,14 +407,7 @@ def test_wake_turbulence_rolls_and_pitches_the_vehicle_in_its_span_only():
     start = script.land_at - 8.0
     out = {}
     for ti in (0.0, 0.25):
-        cfg = config_with(
-            "overhead_downwash",
-            position_ned=[0.0, 0.0, -3.5],
-            t_start=start + 3.0,
-            t_end=start + 7.5,
-            ramp=0.3,
-            turbulence_intensity=ti,
-        )
+        cfg = wake_config(start + 3.0, start + 7.5, turbulence_intensity=ti)
         f = fly(script, config=cfg, seed=1)
         tr = f["truth"]
         rate = np.asarray(tr["angular_velocity"])[tr.t < start + 3.0]
