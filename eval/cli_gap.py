@@ -176,6 +176,14 @@ def add_gap_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=gap_command)
 
 
+def claim_text(c: dict) -> str:
+    """One claim of ``summary.json`` in a line: effect, rotor, and the share of the held-out
+    residual it explains (``heldout_explained`` is null when no flight was held out)."""
+    ho = c.get("heldout_explained")
+    share = f"{ho:.0%} of the held-out residual" if ho is not None else "no flight held out"
+    return c["effect"] + (f" on {c['rotor']}" if c.get("rotor") else "") + f" ({share})"
+
+
 def gap_command(args: argparse.Namespace) -> int:
     """``aio gap --real ... --vehicle ... --out ...``: every input is read and checked, and the
     whole diagnosis computed and rendered, before anything is written; bad input raises one
@@ -239,12 +247,7 @@ def gap_command(args: argparse.Namespace) -> int:
     write_report(diag, out)
     s = diag.summary()
     claims = s["attribution"]
-    named = ", ".join(
-        c["effect"]
-        + (f" on {c['rotor']}" if c["rotor"] else "")
-        + f" ({c['heldout_explained']:.0%} of the held-out residual)"
-        for c in claims
-    )
+    named = ", ".join(claim_text(c) for c in claims)
     print(f"calibrated on {len(diag.calibration.fitted_on)} flight(s); split: {diag.split.note}")
     top = s["localisation"][:3]
     if top:

@@ -80,3 +80,16 @@ def test_no_wake_no_claim():
     calm = spans_of(pseudo_real(103, None), pseudo_real(104, None))
     a = sig.attribute_spans(calm[:1], calm[1:], "neuromhe", candidates=["overhead_downwash"], seed=0)
     assert a.unexplained and not a.claims
+
+
+def test_a_claim_without_held_out_flights_prints():
+    """The command's one-line summary of a claim whose ``heldout_explained`` is null (a span
+    claim fitted on the only usable flight)."""
+    from eval.cli_gap import claim_text
+
+    assert claim_text({"effect": "overhead_downwash", "rotor": None, "heldout_explained": None}) == (
+        "overhead_downwash (no flight held out)"
+    )
+    assert claim_text({"effect": "rotor_thrust_loss", "rotor": "m3", "heldout_explained": 0.5}) == (
+        "rotor_thrust_loss on m3 (50% of the held-out residual)"
+    )

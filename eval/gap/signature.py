@@ -257,7 +257,8 @@ def attribute_spans(
     tried: list[dict[str, Any]] = []
     claims: list[dict[str, Any]] = []
     notes: list[str] = []
-    if not fit_sig and ho_sig:
+    swapped = not fit_sig and bool(ho_sig)
+    if swapped:
         # e.g. a span that covers the whole airborne time: the fit split has no signature, so the
         # held-out flights are fitted instead, and nothing is held out (said in the notes)
         notes.append(
@@ -292,8 +293,8 @@ def attribute_spans(
         if score >= MIN_EXPLAINED:
             claims.append(entry)
     claims.sort(key=lambda c: -(c["heldout_explained"] if np.isfinite(c["heldout_explained"]) else -1))
-    if not ho_sig:
-        notes.append("no held-out flight with a usable span: the claim rests on the fit flights")
+    if not ho_sig and not swapped:
+        notes.append("no held-out flight with a usable span: the figures rest on the fit flights")
     return SpanAttribution(claims[:1], tried, fit_sig, ho_sig, not claims, notes)
 
 
