@@ -74,6 +74,14 @@ def test_the_turbulent_wake_is_named_with_its_speed(named):
     assert at.claims[0].effect == "overhead_downwash" and at.claims[0].confidence == 1.0
     sh = sig.shrink_of(named)
     assert sh["ratio"] < 0.5 and set(sh) == {"metric", "before", "after", "ratio"}
+    # the report's figure of the signatures, measured beside simulated
+    from types import SimpleNamespace
+
+    from eval.gap.report import _signature_png
+
+    assert len(c["cells"]) == len(named.heldout[0].cells)
+    png = _signature_png(SimpleNamespace(attribution=at))
+    assert png is not None and png.startswith(b"\x89PNG")
 
 
 def test_no_wake_no_claim():

@@ -120,6 +120,42 @@ def _residual_png(diag) -> bytes | None:
     return _png(fig)
 
 
+def _signature_png(diag) -> bytes | None:
+    """The span attribution's signature (logs without motors, :mod:`eval.gap.signature`): per
+    channel and band, the measured rise inside the span beside each tried candidate's simulated
+    one."""
+    at = diag.attribution
+    tried = [t for t in (at.tried if at is not None else []) if t.get("cells")]
+    if not tried:
+        return None
+    import matplotlib.pyplot as plt
+
+    cells = tried[0]["cells"]
+    # the cells are the raw sensors (the channels' measured side): the accelerometer, not its residual
+    labels = [
+        f"{c.replace('imu_kinematic_', 'accel ').replace('gyro_', 'gyro ')} {b} Hz" for c, b, _, _ in cells
+    ]
+    x = np.arange(len(cells))
+    width = 0.8 / (1 + len(tried))
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.55 * len(cells) + 2), 3.4))
+    ax.bar(
+        x,
+        [m for _, _, m, _ in cells],
+        width,
+        color="0.35",
+        label=f"measured ({Path(str(tried[0]['cells_flight'])).name})",
+    )
+    for j, t in enumerate(tried):
+        ps = ", ".join(f"{k} {v:.3g}" for k, v in t["params"].items())
+        ax.bar(x + (j + 1) * width, [s for _, _, _, s in t["cells"]], width, label=f"{t['effect']} ({ps})")
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xticks(x + 0.4 - width / 2, labels, rotation=45, ha="right", fontsize=7)
+    ax.set_ylabel("band RMS excess inside the span\n(units of its RMS outside)", fontsize=8)
+    ax.legend(fontsize=7)
+    ax.set_title("span signature: measured and simulated", fontsize=9)
+    return _png(fig)
+
+
 # --------------------------------------------------------------------------------------- blocks
 def _blocks(diag, figures: dict[str, bytes]) -> list[tuple]:
     b: list[tuple] = []
@@ -323,6 +359,8 @@ def _blocks(diag, figures: dict[str, bytes]) -> list[tuple]:
             )
         if getattr(at, "skipped", None):
             b.append(("table", ["candidate not tried", "why"], [[k, v] for k, v in at.skipped.items()]))
+        if "signature.png" in figures:
+            b.append(("img", "signature.png", "span signature: measured and simulated, per channel and band"))
     unexplained = diag.summary()["unexplained"]
     b.append(("p", f"**Unexplained: {'yes' if unexplained else 'no'}**"))
     # shrink
@@ -443,6 +481,9 @@ def render(diag) -> dict[str, bytes]:
     rp = _residual_png(diag)
     if rp is not None:
         figures["residuals.png"] = rp
+    sg = _signature_png(diag)
+    if sg is not None:
+        figures["signature.png"] = sg
     blocks = _blocks(diag, figures)
     files = dict(figures)
     files["report.md"] = _md(blocks).encode("utf-8")

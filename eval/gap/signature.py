@@ -235,6 +235,18 @@ def _fit_candidate(
         "grid": [{"wake_speed": w, "fit_explained": 1.0 - c} for c, w in grid],
         "per_flight": per_flight,
         "pairs": pairs or fit_pairs,
+        # every cell of the flight the figures name: (channel, band, measured, simulated), in units
+        # of the measured band's RMS outside the span (the report's signature figure)
+        "cells": [
+            (
+                c,
+                b,
+                real.cells[(c, b)] / unit[(c, b)],
+                (simulated.cells.get((c, b), nan) if simulated else nan) / unit[(c, b)],
+            )
+            for c, b in sorted(unit)
+        ],
+        "cells_flight": real.flight,
     }
     return entry
 
