@@ -7,18 +7,22 @@ is the localisation's departure spans: the time spans where a channel's band dep
 reference flights (:func:`eval.gap.localise.departure_spans`). The span's **signature** is, per
 channel ``c`` of the model-free channels and band ``B`` of :data:`SIGNATURE_BANDS`,
 
-    r_cB = 1/2 log( P_cB(inside the span) / P_cB(airborne outside it) )
+    r_cB = sign(P_in - P_out) sqrt(|P_in - P_out|)
 
-with ``P`` the mean square of the band-filtered raw sensor (:func:`eval.gap.localise.band_filter`;
-the gyro, and the accelerometer rather than its residual against the log's kinematics: that
-reference, an EKF's position fused with motion capture in NeuroMHE's logs, filters the motion
-above ~1 Hz, which the simulator's mocap does not, so the residual would not compare like for
-like): how many e-folds the band's RMS rises inside the span. The vehicle preset is then flown in the
-simulator (a hover, :func:`sim.dataset.fly_one`) with a candidate switched on over a span of the
-same length, and the same statistic computed on its flight gives the candidate's simulated
-signature ``s_cB(theta)``. The match is
+with ``P_in`` and ``P_out`` the mean squares of the band-filtered raw sensor inside the span and
+airborne outside it (:func:`eval.gap.localise.band_filter`; the gyro, and the accelerometer rather
+than its residual against the log's kinematics: that reference, an EKF's position fused with
+motion capture in NeuroMHE's logs, filters the motion above ~1 Hz, which the simulator's mocap does
+not, so the residual would not compare like for like): the RMS the span *adds* to the band. An
+excess rather than a ratio, because the simulator's sensor floor (its vibration and noise) is not
+the log's, and a ratio would carry the difference of the floors; the floors cancel in the excess.
+The vehicle preset is then flown in the simulator (a hover, :func:`sim.dataset.fly_one`) with a
+candidate switched on over a span of the same length, and the same statistic on its flight gives
+the candidate's simulated signature ``s_cB(theta)``. Each cell is weighed by the measured flight's
+own ``sqrt(P_out)`` (gyro and accelerometer in one sum, each in units of its band's level), and the
+match is
 
-    explained = 1 - sum (r - s)^2 / sum r^2
+    explained = 1 - sum w^2 (r - s)^2 / sum w^2 r^2,    w = 1 / sqrt(P_out,measured)
 
 over the cells (1: the simulated signature is the measured one; 0: no better than no effect).
 
@@ -26,12 +30,18 @@ over the cells (1: the simulated signature is the measured one; 0: no better tha
   ``t_start`` and ``t_end`` (``overhead_downwash``). Every other acts alike inside and outside any
   span, so its simulated signature is 0 and it explains nothing (reported, not simulated).
 * The wake is flown with its turbulence (:data:`TURBULENCE_INTENSITY`, a round jet's measured
-  axial intensity): the steady mean wake changes the force, which these logs cannot replay, and
-  leaves the gyro and the accelerometer residual as they are (its simulated signature is ~0).
+  axial intensity; the lateral part at :data:`sim.effects.extension.LATERAL_RATIO` of it): the
+  steady mean wake changes the force, which these logs cannot replay, and leaves the gyro and the
+  accelerometer's bands as they are (its simulated signature is ~0).
 * Strength: ``wake_speed`` from a grid (:data:`WAKE_SPEEDS`), refined by a bounded scalar search,
   fitted on the fit split's flights; ``heldout_explained`` is the match on the held-out flights
   with the fitted speed, each at its own span. A claim needs ``heldout_explained >=``
-  :data:`MIN_EXPLAINED` (else: unexplained, and the spans still stand).
+  :data:`MIN_EXPLAINED` (else: unexplained, and the spans still stand). When no fit flight has a
+  usable span (one that leaves airborne time outside it), the held-out flights are fitted and
+  nothing is held out: ``heldout_explained`` is then NaN and the notes say so.
+* Measured: pseudo-real flights of the ``neuromhe`` preset without motors under a 4.0 m/s wake
+  (``tests/test_gap_signature.py``): named, 4.28 m/s, held-out explained 0.97. NeuroMHE's
+  DMHE_downwash: explained 0.80 at 13.6 m/s, nothing held out (``bench/gap_real.py``).
 * The parameters are the simulator's (the preset's mass and inertia, its controller, the wake's
   turbulence model): ``wake_speed`` is the speed that reproduces the measured roll and pitch
   excitation *through that model*, not a measurement of the other vehicle's wake.
