@@ -22,9 +22,10 @@ away at full command: its rate gains are tuned once, for the preset's nominal 60
 derivative raised for that lag, :func:`sim.control.px4.rate_gain_scale`); measured, the rule that
 moved both at once did not converge.
 
-Measured on Neural-Fly (``bench/gap_downstream_real.py``): the ``neural-fly`` preset as written
-gives ``k_T`` 5.7 against the logs' 8.96, ``d`` (0.05, 0.05, -0.30) against (0.235, 0.235, 0.17)
-1/s and a 60 ms lag against 0.
+Measured on Neural-Fly (``bench/gap_downstream_real.py``, 4 flights of 60 s on ``figure8_yz``):
+the ``neural-fly`` preset as written gives ``k_T`` 5.72 against the logs' 8.96, ``d`` (0.05, 0.05,
+-0.34) against (0.235, 0.235, 0.17) 1/s and a 72 ms lag against 0; after 3 corrections 8.88,
+(0.235, 0.235, 0.175) and 0 (KV 670 -> 897 rpm/V; linear drag 0.49, 0.49, 1.07 N per m/s).
 
 The result is a configuration fragment for ``aio generate --config`` (``{"vehicle": {"motor":
 {...}, "drag": {...}}}``) and the figures of every iteration.
