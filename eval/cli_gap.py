@@ -150,15 +150,11 @@ GAP_DESCRIPTION = (
 def add_gap_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``aio gap --real PATH... [--reference PATH...] --vehicle NAME --out DIR`` (issue 17
     item 8) with its sub-command ``selftest``."""
-    p = subparsers.add_parser(
-        "gap", help="sim-to-real gap diagnosis (issue 17)", description=GAP_DESCRIPTION
-    )
+    p = subparsers.add_parser("gap", help="sim-to-real gap diagnosis (issue 17)", description=GAP_DESCRIPTION)
     p.add_argument(
         "--real", nargs="+", metavar="PATH", help="the diagnosed flights (logs or folders of logs)"
     )
-    p.add_argument(
-        "--reference", nargs="+", metavar="PATH", default=[], help="flights known to be nominal"
-    )
+    p.add_argument("--reference", nargs="+", metavar="PATH", default=[], help="flights known to be nominal")
     p.add_argument("--vehicle", metavar="NAME", help="vehicle preset name or vehicle TOML file")
     p.add_argument("--out", metavar="DIR", help="output folder")
     p.add_argument("--seed", type=int, default=0, help="seed of the bootstraps (default 0)")
@@ -169,6 +165,14 @@ def add_gap_parser(subparsers: argparse._SubParsersAction) -> None:
         dest="gap_candidates",
         default=None,
         help="candidate effects the attribution may name (default: every one of eval.gap.candidates)",
+    )
+    p.add_argument(
+        "--sim-config",
+        metavar="PLAN",
+        default=None,
+        help="also write DIR/sim_config.json for aio generate --config: the preset matched to the "
+        "calibration on PLAN (its motor KV and linear drag) and the claimed effects switched on "
+        "(about 15 s more; needs motor logs and a preset name)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     sub = p.add_subparsers(dest="gap_command", metavar="SUBCOMMAND")
@@ -207,6 +211,13 @@ def gap_command(args: argparse.Namespace) -> int:
         raise ValidationError(f"{out}: --out must be a folder, it is a file")
     if args.boot < 0:
         raise ValidationError(f"--boot must be >= 0, got {args.boot}")
+    if args.sim_config is not None:
+        from sim.dataset import PLANS
+
+        if args.sim_config not in PLANS:
+            raise ValidationError(
+                f"--sim-config: unknown plan {args.sim_config!r} (plans: {', '.join(PLANS)})"
+            )
     t0 = time.time()
     # every input read and checked before the progress bar starts (a bad input: one error line)
     if args.gap_candidates is not None:
@@ -260,4 +271,36 @@ def gap_command(args: argparse.Namespace) -> int:
     for n in diag.notes:
         print(f"note: {n}")
     print(f"wrote {out}/report.html, report.md, summary.json ({time.time() - t0:.0f} s)")
+    if args.sim_config is not None:
+        return _write_sim_config(diag, args.sim_config, out)
+    return 0
+
+
+def _write_sim_config(diag, plan: str, out) -> int:
+    """``--sim-config PLAN``: ``sim_config.json`` (for ``aio generate --config``) and
+    ``sim_config_match.json`` (the match's figures), written whole or not at all."""
+    import json
+
+    from eval.gap.transfer import simulator_config
+    from eval.json_safe import json_safe
+    from flightlog.storage import write_bytes_atomic
+
+    try:
+        config, info = simulator_config(diag, plan)
+    except ValueError as exc:
+        print(f"aio: error: --sim-config: {exc} (the report is written)", file=sys.stderr)
+        return 2
+    write_bytes_atomic(out / "sim_config_match.json", (json.dumps(json_safe(info), indent=2) + "\n").encode())
+    write_bytes_atomic(out / "sim_config.json", (json.dumps(config, indent=2) + "\n").encode())
+    r, tg = info["reached"], info["target"]
+    print(
+        f"sim config: k_T {r['thrust_coefficient']:.3g} (logs {tg['thrust_coefficient']:.3g}), linear drag "
+        f"{[round(x, 3) for x in r['linear_drag']]} (logs {[round(x, 3) for x in tg['linear_drag']]}) 1/s; "
+        f"claims on: {', '.join(c['effect'] for c in info['claims']) or 'none'}"
+        + "".join(f"; left out {c['effect']}: {c['why']}" for c in info["left_out"])
+    )
+    print(
+        f"wrote {out}/sim_config.json: aio generate --config {out}/sim_config.json --vehicle {diag.vehicle} "
+        f"--plan {plan} --out DIR"
+    )
     return 0

@@ -69,6 +69,7 @@ def gap_run(sim_logs, tmp_path_factory):
     out = tmp_path_factory.mktemp("gap_out") / "report"
     argv = ["gap", "--real", str(damaged), "--reference", str(reference), "--vehicle", "paper"]
     argv += ["--out", str(out), "--boot", "10", "--no-progress", "--candidates", CANDIDATES]
+    argv += ["--sim-config", "manual"]
     rc = main(argv)
     return rc, out
 
@@ -138,6 +139,42 @@ def test_attribution_names_the_loss_on_its_rotor(gap_run):
     assert acts == "yes" and before > 2.0 and after < 0.5 * before
     share = rows["motor_share_m3"]
     assert share[1].strip() == "no" and float(share[2]) == float(share[3]) > 2.0
+
+
+def test_sim_config_flies_the_claim(gap_run, tmp_path):
+    """``--sim-config``: the preset matched to the calibration (the reference flights are the
+    preset's own, so the match stays where it starts) with the claimed loss switched on, on the
+    damaged rotor; ``aio generate --config`` takes the file as it is."""
+    from flightlog import Dataset
+    from sim.vehicle import load_vehicle
+
+    _, out = gap_run
+    cfg = json.loads((out / "sim_config.json").read_text())
+    info = json.loads((out / "sim_config_match.json").read_text())
+    assert cfg["effects"] == "+rotor_thrust_loss"
+    loss = cfg["vehicle"]["rotor_thrust_loss"]["thrust_loss"]
+    assert loss[ROTOR] == pytest.approx(LOSS, rel=0.2) and sum(loss) == pytest.approx(loss[ROTOR])
+    kv0 = load_vehicle("paper").motor.kv_rpm_per_volt
+    assert cfg["vehicle"]["motor"]["kv_rpm_per_volt"] == pytest.approx(kv0, rel=0.03)
+    r, t = info["reached"], info["target"]
+    assert r["thrust_coefficient"] == pytest.approx(t["thrust_coefficient"], rel=0.02)
+    assert [c["effect"] for c in info["claims"]] == ["rotor_thrust_loss"]
+    ds = tmp_path / "generated"
+    argv = ["generate", "--config", str(out / "sim_config.json"), "--vehicle", "paper", "--plan", "hover"]
+    assert main([*argv, "--out", str(ds), "--flights", "1", "--duration", "5", "--no-progress"]) == 0
+    meta = Dataset.open(ds).load("flight_0000").metadata
+    flown = meta["effects"]["rotor_thrust_loss"]
+    assert flown["on"] is True and flown["params"]["thrust_loss"] == loss
+
+
+def test_sim_config_without_motors_is_one_error_line():
+    from types import SimpleNamespace
+
+    from eval.gap.transfer import simulator_config
+
+    diag = SimpleNamespace(calibration=SimpleNamespace(model=None, params={}), vehicle="neuromhe")
+    with pytest.raises(ValueError, match="no motor stream"):
+        simulator_config(diag, "hover")
 
 
 def _one_line_error(capsys) -> str:

@@ -33,6 +33,7 @@ The result is a configuration fragment for ``aio generate --config`` (``{"vehicl
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -43,7 +44,7 @@ from flightlog import Flight
 
 from .replay import NominalModel, fit_nominal
 
-__all__ = ["PresetMatch", "calibration_figures", "figures_of", "match_preset"]
+__all__ = ["PresetMatch", "calibration_figures", "figures_of", "match_preset", "simulator_config"]
 
 
 @dataclass
@@ -133,3 +134,72 @@ def match_preset(
         for j in d_axes:
             lin[j] = max(0.0, lin[j] + mass * (target["linear_drag"][j] - figs["linear_drag"][j]))
     return PresetMatch(fragment=frag, target=dict(target), reached=figs, history=history)
+
+
+def simulator_config(
+    diag,
+    plan: str,
+    *,
+    flights: int = 4,
+    duration: float = 60.0,
+    seed: int = 107,
+    log: Callable[[str], None] | None = None,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """What a diagnosis gives the simulator: ``(config, info)``.
+
+    ``config`` is a fragment for ``aio generate --config`` and ``--vehicle diag.vehicle``. It
+    holds the preset matched to the diagnosis' calibration on ``plan`` (:func:`match_preset`),
+    with every claimed effect switched on at its fitted parameters (the candidate's
+    ``sim_config``). A claim that scales the drag coefficients (the wind's ``drag_gain``) scales
+    the matched linear terms by the same factor: the replay's drag gain acts on its whole drag,
+    parasitic and linear. ``info`` holds the match's figures (``target``, ``reached``, ``history``)
+    and the claims carried or left out, with why.
+
+    Raises ValueError without a nominal model (no motor stream: nothing to match) or when the
+    vehicle is not a preset name (the generator flies presets)."""
+    from sim.vehicle import load_vehicle, vehicle_presets
+
+    from .candidates import CANDIDATES
+    from .selftest import _deep_merge
+
+    model = diag.calibration.model
+    if model is None:
+        raise ValueError(
+            "no nominal model (the flights have no motor stream): nothing to match the preset to"
+        )
+    if diag.vehicle not in vehicle_presets():
+        raise ValueError(f"--vehicle {diag.vehicle}: the simulator configuration needs a preset name")
+    lag = (diag.calibration.params.get("thrust_lag") or {}).get("value")
+    target = figures_of(model, [(lag, 0.0)] if lag is not None else [])
+    match = match_preset(target, diag.vehicle, plan, flights=flights, duration=duration, seed=seed, log=log)
+    config = json.loads(json.dumps(match.fragment))
+    linear = dict(config["vehicle"].get("drag", {}))
+    cd0 = load_vehicle(diag.vehicle).drag
+    effects, carried, left = [], [], []
+    for c in diag.attribution.claims if diag.attribution is not None else []:
+        try:
+            part = CANDIDATES[c.effect].sim_config(dict(c.params), c.rotor_index)
+        except (KeyError, ValueError) as exc:
+            left.append({"effect": c.effect, "why": f"its simulator configuration cannot be made: {exc}"})
+            continue
+        part = json.loads(json.dumps(part))
+        drag = part.get("vehicle", {}).get("drag", {})
+        if "cd_x" in drag and cd0.cd_x > 0 and linear:
+            gain = float(drag["cd_x"]) / float(cd0.cd_x)
+            drag.update({k: gain * v for k, v in linear.items()})
+        spec = part.pop("effects", "")
+        if spec:
+            effects.append(spec if isinstance(spec, str) else ",".join(f"+{e}" for e in spec))
+        config = _deep_merge(config, part)
+        carried.append({"effect": c.effect, "rotor": c.rotor, "params": dict(c.params)})
+    if effects:
+        config["effects"] = ",".join(effects)
+    info = {
+        "plan": plan,
+        "target": match.target,
+        "reached": match.reached,
+        "history": match.history,
+        "claims": carried,
+        "left_out": left,
+    }
+    return config, info
