@@ -59,7 +59,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.real_learning_curve import pretrained_on_real  # noqa: E402
-from eval.gap.selftest import _deep_merge as merged  # noqa: E402
 
 SUBSTITUTES = {"motors": "command", "attitude": "mocap", "anemometer": "none", "battery": "none"}
 HELD_OUT_SPEED = 8.5  # m/s, the 70wind flights' declared fan speed (flightlog.neuralfly.WIND_TAGS)
@@ -131,7 +130,6 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
 
     from estimators.train import TrainConfig, train
-    from eval.gap.candidates import CANDIDATES
 
     t0 = time.perf_counter()
     root = real_root() / "neural-fly"
@@ -155,21 +153,17 @@ def main(argv: list[str] | None = None) -> int:
     real = real_dataset(root, out, "70wind")
 
     # the preset made to calibrate as the logs do (module docstring, step 2)
-    from eval.gap.transfer import figures_of, match_preset
+    from eval.gap.transfer import figures_of, match_preset, with_claim
 
     lag = d.calibration.params.get("thrust_lag", {}).get("value")
     target = figures_of(d.calibration.model, [(lag, 0.0)] if lag is not None else [])
     match = match_preset(target, "neural-fly", PLAN, duration=a.duration, seed=a.sim_seed + 100, log=print)
     base = match.fragment
-    wind = CANDIDATES["wind"]
 
     def with_wind(gain: float) -> dict:
-        frag = merged(base, wind.sim_config({**theta, "drag_gain": gain}, None))
-        # the gain scales the replay's whole drag (parasitic and calibrated linear), so the
-        # preset's linear terms as well as the coefficients sim_config scales
-        for k, v in base["vehicle"].get("drag", {}).items():
-            frag["vehicle"]["drag"][k] = gain * v
-        return frag
+        # the fitted direction at the held-out speed; the gain scales the matched linear drag too
+        frag, spec = with_claim(base, "neural-fly", "wind", {**theta, "drag_gain": gain}, None)
+        return {**frag, "effects": spec}
 
     sets = {
         "nominal (no wind)": base,

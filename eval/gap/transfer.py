@@ -44,7 +44,14 @@ from flightlog import Flight
 
 from .replay import NominalModel, fit_nominal
 
-__all__ = ["PresetMatch", "calibration_figures", "figures_of", "match_preset", "simulator_config"]
+__all__ = [
+    "PresetMatch",
+    "calibration_figures",
+    "figures_of",
+    "match_preset",
+    "simulator_config",
+    "with_claim",
+]
 
 
 @dataclass
@@ -136,6 +143,31 @@ def match_preset(
     return PresetMatch(fragment=frag, target=dict(target), reached=figs, history=history)
 
 
+def with_claim(
+    base: dict[str, Any], vehicle: str, effect: str, theta: dict[str, float], rotor: int | None
+) -> tuple[dict[str, Any], str]:
+    """``base`` (a matched preset's fragment) with the candidate ``effect`` at ``theta`` on top,
+    and the ``--effects`` spec that switches it on. A candidate that scales the drag coefficients
+    (the wind's ``drag_gain``) scales ``base``'s linear drag terms by the same factor: the replay's
+    drag gain acts on its whole drag, parasitic and linear."""
+    from sim.vehicle import load_vehicle
+
+    from .candidates import CANDIDATES
+    from .selftest import _deep_merge
+
+    part = json.loads(json.dumps(CANDIDATES[effect].sim_config(theta, rotor)))
+    drag = part.get("vehicle", {}).get("drag", {})
+    linear = (base.get("vehicle") or {}).get("drag", {})
+    cd0 = float(load_vehicle(vehicle).drag.cd_x)
+    if "cd_x" in drag and cd0 > 0:
+        gain = float(drag["cd_x"]) / cd0
+        drag.update({k: gain * float(v) for k, v in linear.items() if k.startswith("linear_")})
+    spec = part.pop("effects", "")
+    if not isinstance(spec, str):
+        spec = ",".join(e if e[:1] in "+-" else f"+{e}" for e in spec)
+    return _deep_merge(base, part), spec
+
+
 def simulator_config(
     diag,
     plan: str,
@@ -157,10 +189,7 @@ def simulator_config(
 
     Raises ValueError without a nominal model (no motor stream: nothing to match) or when the
     vehicle is not a preset name (the generator flies presets)."""
-    from sim.vehicle import load_vehicle, vehicle_presets
-
-    from .candidates import CANDIDATES
-    from .selftest import _deep_merge
+    from sim.vehicle import vehicle_presets
 
     model = diag.calibration.model
     if model is None:
@@ -173,24 +202,15 @@ def simulator_config(
     target = figures_of(model, [(lag, 0.0)] if lag is not None else [])
     match = match_preset(target, diag.vehicle, plan, flights=flights, duration=duration, seed=seed, log=log)
     config = json.loads(json.dumps(match.fragment))
-    linear = dict(config["vehicle"].get("drag", {}))
-    cd0 = load_vehicle(diag.vehicle).drag
     effects, carried, left = [], [], []
     for c in diag.attribution.claims if diag.attribution is not None else []:
         try:
-            part = CANDIDATES[c.effect].sim_config(dict(c.params), c.rotor_index)
+            config, spec = with_claim(config, diag.vehicle, c.effect, dict(c.params), c.rotor_index)
         except (KeyError, ValueError) as exc:
             left.append({"effect": c.effect, "why": f"its simulator configuration cannot be made: {exc}"})
             continue
-        part = json.loads(json.dumps(part))
-        drag = part.get("vehicle", {}).get("drag", {})
-        if "cd_x" in drag and cd0.cd_x > 0 and linear:
-            gain = float(drag["cd_x"]) / float(cd0.cd_x)
-            drag.update({k: gain * v for k, v in linear.items()})
-        spec = part.pop("effects", "")
         if spec:
-            effects.append(spec if isinstance(spec, str) else ",".join(f"+{e}" for e in spec))
-        config = _deep_merge(config, part)
+            effects.append(spec)
         carried.append({"effect": c.effect, "rotor": c.rotor, "params": dict(c.params)})
     if effects:
         config["effects"] = ",".join(effects)
