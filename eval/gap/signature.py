@@ -56,6 +56,8 @@ from typing import Any
 
 import numpy as np
 
+from flightlog.errors import FlightLogError
+
 from .localise import band_filter
 from .phases import segment_phases
 from .replay import ReplayResult, replay
@@ -186,7 +188,10 @@ def _simulate(cand, vehicle: str, span_s: float, wake_speed: float, seed: int) -
         vehicle=frag["vehicle"],
         vehicle_preset=vehicle,
     )
-    f = fly_one(cfg, 0, overlap_sensors=False)
+    try:
+        f = fly_one(cfg, 0, overlap_sensors=False)
+    except (ValueError, RuntimeError, FlightLogError):
+        return None  # a strength the preset cannot fly (e.g. a wake that pins it to the floor)
     return signature(replay(f, None, list(SIGNATURE_CHANNELS), name="simulated"), t0, t0 + span_s)
 
 
