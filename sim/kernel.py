@@ -633,12 +633,16 @@ def step_parts(
         ry = qvel[i, 1] - wind[i, 1]
         rz = qvel[i, 2] - wind[i, 2]
         jet_w = 0.0
+        turbulent = False
+        gust = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         if extra_on:  # the extension point's downward air jet (sim.effects.extension)
             jet_w = extension_fx.air_jet_down(extra, qpos, i, vstate)
             rz = rz + jet_w
-            if jet_w != 0.0 and extra[extension_fx.X_JET_TI] != 0.0:  # the jet's lateral gusts
-                rx = rx - extension_fx.lateral_gust(extra, 0, jet_w, vstate, i)
-                ry = ry - extension_fx.lateral_gust(extra, 1, jet_w, vstate, i)
+            turbulent = jet_w != 0.0 and extra[extension_fx.X_JET_TI] != 0.0
+            if turbulent:  # the jet's gusts: lateral at the CoM here, axial per hub below
+                gust = extension_fx.jet_gusts(extra, jet_w, vstate, i)
+                rx = rx - gust[0]
+                ry = ry - gust[1]
         for c in range(3):
             row[C_WIND + c] = wind[i, c]
             air[c] = rx * rot_wb[i, 0, c] + ry * rot_wb[i, 1, c] + rz * rot_wb[i, 2, c]
@@ -655,8 +659,8 @@ def step_parts(
             hx = air[0] + (wy * pz - wz * py)
             hy = air[1] + (wz * px - wx * pz)
             hz = air[2] + (wx * py - wy * px)
-            if jet_w != 0.0 and extra[extension_fx.X_JET_TI] != 0.0:  # the jet's turbulence here
-                hz = hz + extension_fx.rotor_gust(extra, k, jet_w, qpos, i, vstate) * rot_wb[i, 2, 2]
+            if turbulent:  # the jet's turbulence at this hub (world down, along body z)
+                hz = hz + gust[2 + k] * rot_wb[i, 2, 2]
             ipx[k] = hx
             ipy[k] = hy
             v_ip = math.sqrt(hx * hx + hy * hy)

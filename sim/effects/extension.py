@@ -41,8 +41,8 @@ For the air around the body:
   The time is the per-vehicle state ``vstate[:, 11]`` (:data:`sim.kernel.VS_TIME`).
 * ``air_jet_turbulence``: the jet's velocity fluctuations at each rotor, ``(I, T, rho, seed)``:
   a round jet's axial turbulence intensity on its axis is ``u' / U_c ~ 0.25`` in the self-similar
-  region (Hussein, Capp and George 1994, J. Fluid Mech. 258: 0.27 at the centreline; Pope 2000,
-  Fig. 5.x), so the axial inflow of rotor ``k`` gets ``u'_k = I w xi_k(t)`` on top of the mean
+  region (Hussein, Capp and George 1994, J. Fluid Mech. 258: 0.27 at the centreline), so the
+  axial inflow of rotor ``k`` gets ``u'_k = I w xi_k(t)`` on top of the mean
   ``w`` at the CoM (the fluctuations follow the local mean speed and the window). ``xi_k`` are
   unit-variance processes with autocorrelation ``exp(-|tau| / T)`` (``T`` the eddies' turnover
   time, the jet's half-width over its speed at our vehicle) and correlation ``rho`` between rotors
@@ -356,32 +356,38 @@ def _modes(x, p, t):  # pragma: no cover - compiled
 
 
 @core
+def _xi(x, common, k, t):  # pragma: no cover - compiled
+    rho = x[X_JET_RHO]
+    return math.sqrt(rho) * common + math.sqrt(1.0 - rho) * _modes(x, k + 1, t)
+
+
+@core
 def jet_turbulence(x, k, t):  # pragma: no cover - compiled
     """``xi_k(t)``, the unit-variance fluctuation of rotor ``k`` (module docstring); 0 without."""
     if x[X_JET_TI] == 0.0:
         return 0.0
-    rho = x[X_JET_RHO]
-    return math.sqrt(rho) * _modes(x, 0, t) + math.sqrt(1.0 - rho) * _modes(x, k + 1, t)
+    return _xi(x, _modes(x, 0, t), k, t)
 
 
 @core
-def lateral_gust(x, j, jet_w, vstate, i):  # pragma: no cover - compiled
-    """The lateral fluctuation (m/s, world x for ``j = 0``, y for 1) of the air at vehicle ``i``:
-    ``LATERAL_RATIO I w a_{5+j}(t)`` (module docstring); 0 without turbulence or outside the jet."""
+def jet_gusts(x, jet_w, vstate, i):  # pragma: no cover - compiled
+    """The jet's fluctuations at vehicle ``i`` (m/s; module docstring) from the mean speed
+    ``jet_w`` at its CoM, the common mode computed once: ``(lateral x, lateral y`` (world,
+    ``LATERAL_RATIO I w a_{5,6}(t)``), ``u'_0 .. u'_3)`` (down, ``I w xi_k(t)`` at each rotor);
+    zeros without turbulence or outside the jet."""
     if x[X_JET_TI] == 0.0 or jet_w == 0.0:
-        return 0.0
+        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     t = vstate[i, VS_TIME] if vstate.shape[1] > VS_TIME else 0.0
-    return LATERAL_RATIO * x[X_JET_TI] * jet_w * _modes(x, 5 + j, t)
-
-
-@core
-def rotor_gust(x, k, jet_w, qpos, i, vstate):  # pragma: no cover - compiled
-    """``u'_k = I w xi_k(t)`` (m/s, down) at rotor ``k`` of vehicle ``i``, from the mean jet
-    speed ``jet_w`` at its CoM (module docstring); 0 without turbulence or outside the jet."""
-    if x[X_JET_TI] == 0.0 or jet_w == 0.0:
-        return 0.0
-    t = vstate[i, VS_TIME] if vstate.shape[1] > VS_TIME else 0.0
-    return x[X_JET_TI] * jet_w * jet_turbulence(x, k, t)
+    ti = x[X_JET_TI]
+    common = _modes(x, 0, t)
+    return (
+        LATERAL_RATIO * ti * jet_w * _modes(x, 5, t),
+        LATERAL_RATIO * ti * jet_w * _modes(x, 6, t),
+        ti * jet_w * _xi(x, common, 0, t),
+        ti * jet_w * _xi(x, common, 1, t),
+        ti * jet_w * _xi(x, common, 2, t),
+        ti * jet_w * _xi(x, common, 3, t),
+    )
 
 
 # ------------------------------------------------------------------ the compiled dispatcher
