@@ -153,10 +153,9 @@ def main(argv: list[str] | None = None) -> int:
     real = real_dataset(root, out, "70wind")
 
     # the preset made to calibrate as the logs do (module docstring, step 2)
-    from eval.gap.transfer import figures_of, match_preset, with_claim
+    from eval.gap.transfer import figures_of_calibration, match_preset, with_claim
 
-    lag = d.calibration.params.get("thrust_lag", {}).get("value")
-    target = figures_of(d.calibration.model, [(lag, 0.0)] if lag is not None else [])
+    target = figures_of_calibration(d.calibration)
     match = match_preset(target, "neural-fly", PLAN, duration=a.duration, seed=a.sim_seed + 100, log=print)
     base = match.fragment
 

@@ -48,6 +48,7 @@ __all__ = [
     "PresetMatch",
     "calibration_figures",
     "figures_of",
+    "figures_of_calibration",
     "match_preset",
     "simulator_config",
     "with_claim",
@@ -72,17 +73,23 @@ def calibration_figures(flights: Sequence[Flight], vehicle: str | None) -> dict[
     from .diagnose import thrust_lag
 
     model = fit_nominal(list(flights), vehicle=vehicle)
-    return figures_of(model, [thrust_lag(f, model) for f in flights])
+    lags = [x[0] for x in (thrust_lag(f, model) for f in flights) if x is not None]
+    return figures_of(model, float(np.median(lags)) if lags else None)
 
 
-def figures_of(model: NominalModel, lags: Sequence[tuple[float, float] | None]) -> dict[str, Any]:
-    """The figures of an already calibrated ``model`` and the flights' :func:`thrust_lag` values."""
-    lag = [x[0] for x in lags if x is not None]
+def figures_of(model: NominalModel, lag: float | None) -> dict[str, Any]:
+    """The figures of an already calibrated ``model`` and a thrust lag (s, or None)."""
     return {
         "thrust_coefficient": float(model.thrust_coefficient),
         "linear_drag": [float(x) for x in model.linear_drag],
-        "thrust_lag": float(np.median(lag)) if lag else None,
+        "thrust_lag": None if lag is None else float(lag),
     }
+
+
+def figures_of_calibration(cal) -> dict[str, Any]:
+    """The figures of a diagnosis' :class:`~eval.gap.diagnose.Calibration` (its model and its
+    fitted ``thrust_lag``)."""
+    return figures_of(cal.model, (cal.params.get("thrust_lag") or {}).get("value"))
 
 
 def _fly(vehicle: str, plan: str, overrides: dict[str, Any], flights: int, duration: float, seed: int):
@@ -198,8 +205,7 @@ def simulator_config(
         )
     if diag.vehicle not in vehicle_presets():
         raise ValueError(f"--vehicle {diag.vehicle}: the simulator configuration needs a preset name")
-    lag = (diag.calibration.params.get("thrust_lag") or {}).get("value")
-    target = figures_of(model, [(lag, 0.0)] if lag is not None else [])
+    target = figures_of_calibration(diag.calibration)
     match = match_preset(target, diag.vehicle, plan, flights=flights, duration=duration, seed=seed, log=log)
     config = json.loads(json.dumps(match.fragment))
     effects, carried, left = [], [], []
