@@ -63,12 +63,20 @@ Conventions of the source (crazyflie-firmware) and what this reader does with th
   - ``roll/pitch/yaw`` (attitude set point, deg) and ``rollRate/pitchRate/yawRate`` (rate set
     point, deg/s), in the firmware's convention, in rad and rad/s as
     ``controller.attitude_setpoint`` and ``controller.rate_setpoint``.
+  - a file with these commands and no ``motor.m*`` columns gets ``esc.command`` reconstructed
+    from them by the firmware's mixer (:func:`mixer_commands`; the logged commands are what the
+    mixer reads, so this is the ``motor.m*`` the file would have logged, up to the one control
+    tick by which ``cmd_thrust`` trails ``actuatorThrust``), with
+    ``metadata["esc_command_source"] = "controller mixer"``. Its command law cannot be checked
+    without the PWM and battery columns; it is recorded as the firmware's default build, the
+    battery-compensated thrust-linear law of the files that carry those columns, with
+    ``"checked": false`` and ``"median_error": null``.
 
 Streams (each only when its columns are in the file)
 ----------------------------------------------------
 ==============  ===================================================================================
 ``imu``         ``accel`` (m/s^2 FRD), ``gyro`` (rad/s FRD); gyro only from the controller columns
-``esc``         ``command`` (0..1), ``pwm`` (0..1)
+``esc``         ``command`` (0..1; logged, or from the controller's commands), ``pwm`` (0..1)
 ``battery``     ``voltage`` (V)
 ``mocap``       ``position``, ``velocity``, ``acceleration`` (NED), ``roll``, ``yaw`` (rad): the onboard
                 state estimate; provenance in ``metadata["mocap_provenance"]``
@@ -153,6 +161,22 @@ def command_law(command: np.ndarray, pwm: np.ndarray, vbat: np.ndarray) -> dict[
     }
 
 
+def mixer_commands(thrust: np.ndarray, moments: np.ndarray) -> np.ndarray:
+    """The motor commands ``m1..m4`` (n, 4; 0..65535) the firmware's X mixer makes of the
+    controller's thrust (n,) and roll, pitch, yaw commands (n, 3) (crazyflie-firmware
+    ``power_distribution``, legacy mode: ``r = roll / 2``, ``p = pitch / 2`` truncated to int16,
+    ``m1 = T - r + p + y``, ``m2 = T - r - p - y``, ``m3 = T + r - p + y``, ``m4 = T + r + p - y``),
+    capped as the firmware does: a command above full scale lowers all four by its excess, one
+    below zero is held at zero. The controller's logged ``cmd_yaw`` is already the mixer's yaw (the
+    firmware negates the rate loop's output before logging it)."""
+    thr = np.asarray(thrust, float)
+    mo = np.asarray(moments, float)
+    r, p, y = np.trunc(mo[:, 0] / 2.0), np.trunc(mo[:, 1] / 2.0), mo[:, 2]
+    m = np.stack([thr - r + p + y, thr - r - p - y, thr + r - p + y, thr + r + p - y], axis=1)
+    m = m - np.maximum(m.max(axis=1) - FULL_SCALE, 0.0)[:, None]
+    return np.where(thr[:, None] > 0, np.clip(m, 0.0, FULL_SCALE), 0.0)
+
+
 def is_crazyflie_header(header: list[str]) -> bool:
     """True when a CSV header has ``timestamp`` and at least one firmware log group this reader maps."""
     return "timestamp" in header and any(c.startswith(KNOWN_GROUPS) for c in header)
@@ -196,10 +220,20 @@ def read_crazyflie(path: str | os.PathLike[str]) -> Flight:
         streams.append(Stream("imu", t, imu_f, imu_s))
 
     esc_f: dict[str, np.ndarray] = {}
+    reconstructed = False
     if partial(_MOTOR, "motor commands"):
         esc_f["command"] = tab.columns(_MOTOR) / FULL_SCALE
     if partial(_PWM, "motor PWM"):
         esc_f["pwm"] = tab.columns(_PWM) / FULL_SCALE
+    if not esc_f and all(c in tab for c in ("controller.cmd_thrust", *_MOMENT)):
+        esc_f["command"] = (
+            mixer_commands(tab.column("controller.cmd_thrust"), tab.columns(_MOMENT)) / FULL_SCALE
+        )
+        notes.append(
+            "esc.command reconstructed from controller.cmd_thrust and cmd_roll/pitch/yaw through the "
+            "firmware's X mixer (power_distribution legacy, capped); the file logs no motor columns"
+        )
+        reconstructed = True
     if esc_f:
         for k, v in esc_f.items():
             if np.any((v < 0) | (v > 1)):
@@ -283,6 +317,17 @@ def read_crazyflie(path: str | os.PathLike[str]) -> Flight:
         law = command_law(esc_f["command"], esc_f["pwm"], tab.column("pm.vbatMV") * 1e-3)
         if law is not None:
             meta["esc_command_law"] = law
+    if reconstructed:
+        meta["esc_command_source"] = "controller mixer"
+        # the law cannot be checked without the PWM and battery columns: the firmware's default
+        # build (battery compensation on for brushed motors), as on the files that carry them
+        meta["esc_command_law"] = {
+            "law": "thrust_linear",
+            "thrust_full_scale": THRUST_FULL_SCALE_G,
+            "voltage_of_thrust": list(VOLTAGE_OF_THRUST),
+            "median_error": None,
+            "checked": False,
+        }
     unit = re.match(r"(E[0-9A-F])_log\d+", Path(src).name)
     meta["airframe"] = unit[1] if unit else None
     cut = re.fullmatch(r"cut_propeller_M(\d)_(\d+(?:\.\d+)?)mm", Path(src).parent.name)

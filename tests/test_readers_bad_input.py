@@ -151,6 +151,31 @@ def test_crazyflie_takes_the_columns_a_file_has(tmp_path):
     assert np.allclose(g["controller"]["accel_z"], -G0)
 
 
+def test_crazyflie_motor_commands_from_the_controller_stream(tmp_path):
+    """Without motor columns, the controller's thrust and moment commands through the firmware's
+    X mixer (m1 = T - r + p + y, ..., r and p half the roll and pitch commands), capped."""
+    from flightlog.crazyflie import mixer_commands
+
+    rows = [(0, 0, 0, 0), (40000, 3000, -1000, 5000), (40000, 3001, 0, 0), (64000, 0, 0, 4000)]
+    p = tmp_path / "events.csv"
+    p.write_text(
+        "timestamp,stateEstimate.x,stateEstimate.y,stateEstimate.z,controller.cmd_thrust,"
+        "controller.cmd_roll,controller.cmd_pitch,controller.cmd_yaw\n"
+        + "".join(f"{10 * k},0,0,0,{t},{r},{q},{y}\n" for k, (t, r, q, y) in enumerate(rows))
+    )
+    f = read_flight(p)
+    m = f["esc"]["command"] * 65535.0
+    assert np.allclose(m[0], 0.0)
+    assert np.allclose(m[1], [40000 - 1500 - 500 + 5000, 40000 - 1500 + 500 - 5000,
+                              40000 + 1500 + 500 + 5000, 40000 + 1500 - 500 - 5000])  # fmt: skip
+    assert np.allclose(m[2], [38500, 38500, 41500, 41500])  # int16 halving truncates 1500.5
+    assert np.allclose(m[3], [65535, 65535 - 8000, 65535, 65535 - 8000])  # 68000 caps all by 2465
+    assert np.allclose(mixer_commands(np.array([40000.0]), np.array([[3000.0, -1000, 5000]])), m[1])
+    assert f.metadata["esc_command_source"] == "controller mixer"
+    assert f.metadata["esc_command_law"]["checked"] is False
+    assert any("mixer" in n for n in f.metadata["notes"])
+
+
 def test_neuralfly_frames_and_quaternion_order(tmp_path):
     f = read_flight(write_neuralfly(tmp_path / "custom_figure8_baseline_35wind.csv"))
     assert f.metadata["format"] == "neural-fly-csv"

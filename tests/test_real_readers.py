@@ -163,7 +163,7 @@ def test_crazypad_frames(real_data):
     for f in files:
         fl = read_flight(f)
         m = fl["mocap"]
-        if "esc" in fl:
+        if fl.metadata.get("esc_command_source") is None:
             kinds["motors"] += 1
             # starts on the ground: altitude near 0 and NED z rises (negative) in flight
             assert abs(m["position"][0, 2]) < 0.1 and m["position"][:, 2].min() < -0.2, f
@@ -180,6 +180,15 @@ def test_crazypad_frames(real_data):
             # accelz: specific force along body z, -g at rest in FRD
             assert abs(np.median(c["accel_z"][:50]) + G) < 0.5, f
             assert "gyro" in fl["imu"] and "accel" not in fl["imu"]
+            # the mixer's commands: hover at ~0.6 of full scale, and the airframe's yaw trim (its
+            # rotors m1 and m3 above m2 and m4, as on every file of the same airframe that logs
+            # the motors) comes out of the controller's yaw command with the logged sign
+            u = fl["esc"]["command"]
+            air = u.sum(axis=1) > 1.6
+            s = u[air] / u[air].sum(axis=1, keepdims=True)
+            assert air.sum() > 1000 and 0.5 < u[air].mean() < 0.75, f
+            assert s[:, 0].mean() + s[:, 2].mean() > s[:, 1].mean() + s[:, 3].mean() + 0.03, f
+            assert fl.metadata["esc_command_law"]["checked"] is False
         damage = fl.metadata["propeller_damage"]
         assert (damage is None) == (f.parent.name == "normal_flight"), f
         assert damage is None or damage["motor"] == 3
