@@ -147,9 +147,9 @@ def _share_implied_loss(d, label: str, p: float = 2.0) -> list[float]:
 
 
 def _flight_means(flight, model, rotor: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(s, d)``: the flight's mean trim shares (4,) over their valid samples, in the log's column
-    order, and the mean ``rotor_thrust_loss`` delta of those channels per unit loss of simulator
-    rotor ``rotor`` (the candidate's own signature, evaluated on this flight)."""
+    """``(s, d)``: the flight's mean trims (3: roll, pitch, yaw) over their valid samples, and
+    the mean ``rotor_thrust_loss`` delta of those channels per unit loss of simulator rotor
+    ``rotor`` (the candidate's own signature, evaluated on this flight)."""
     from eval.gap.candidates import CANDIDATES
     from eval.gap.channels_rot import TRIM_CHANNELS
     from eval.gap.replay import replay
@@ -165,8 +165,10 @@ def _flight_means(flight, model, rotor: int) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(s), np.asarray(dd)
 
 
-def flight_level_test(refs, diag, vehicle: str = "crazyflie", label: str = "m3") -> dict:
-    """The flight-level test of a rotor loss on the trim shares, per airframe
+def flight_level_test(
+    refs, diag, vehicle: str = "crazyflie", label: str = "m3", only: str | None = None
+) -> dict:
+    """The flight-level test of a rotor loss on the trims, per airframe
     (``metadata["airframe"]``: CrazyPAD's two Crazyflies, E8 and E9): each flight's mean shares
     against the mean of its own airframe's reference flights; the loss ``f`` of each flight the
     least-squares fit of the candidate's mean share delta (4 shares, equal weights) to that
@@ -177,10 +179,13 @@ def flight_level_test(refs, diag, vehicle: str = "crazyflie", label: str = "m3")
     is estimated from ``n_ref`` flights, so ``z`` is a Student t with ``n_ref - 1`` degrees of
     freedom: its one-sided p and the normal deviate of that p (``z_eq``, what the attribution's
     ``z >= 4`` means for a known noise) are given too, and ``z_eq`` is combined over the
-    airframes (Stouffer, weights ``1 / se``); ``combined_loss`` is the inverse-variance mean."""
+    airframes (Stouffer, weights ``1 / se``); ``combined_loss`` is the inverse-variance mean.
+    ``only``: fit on that one trim (``"trim_yaw"``: the rotor's torque, which a battery seated
+    otherwise does not move) instead of the three."""
+    from eval.gap.channels_rot import TRIM_CHANNELS
     from eval.gap.diagnose import _with_vehicle
     from eval.gap.replay import fit_nominal
-    from eval.gap.rotors import log_labels, rotor_map
+    from eval.gap.rotors import rotor_map
     from sim.vehicle import load_vehicle
 
     refs = [_with_vehicle(r, vehicle) for r in refs]
@@ -190,6 +195,7 @@ def flight_level_test(refs, diag, vehicle: str = "crazyflie", label: str = "m3")
     f0 = refs[0].flight
     rotor = rotor_map(f0, veh).labels.index(label)
     out: dict = {"airframes": {}}
+    keep = np.array([only is None or c == only for c in TRIM_CHANNELS], float)
     num = den = 0.0
     zs: list[tuple[float, float]] = []
     for unit in sorted({r.flight.metadata.get("airframe") for r in refs} - {None}):
@@ -205,7 +211,7 @@ def flight_level_test(refs, diag, vehicle: str = "crazyflie", label: str = "m3")
         s0 = S.mean(axis=0)
 
         def fit(sv, dv, base):
-            return float(np.dot(dv, sv - base) / np.dot(dv, dv))
+            return float(np.dot(keep * dv, sv - base) / np.dot(keep * dv, dv))
 
         loo = [fit(S[i], R[i][1], np.delete(S, i, 0).mean(axis=0)) for i in range(len(R))]
         n = len(R)
@@ -220,7 +226,7 @@ def flight_level_test(refs, diag, vehicle: str = "crazyflie", label: str = "m3")
             "loss": fc, "mean_loss": float(np.mean(fc)), "se": float(se), "z": z,
             "p_one_sided": p_one, "z_eq": z_eq,
             "mean_share_change": (np.mean([c[1] for c in C], axis=0) - s0).tolist(),
-            "labels": log_labels(f0)[0],
+            "labels": list(TRIM_CHANNELS),
         }  # fmt: skip
         num += np.mean(fc) / se**2
         den += 1.0 / se**2
@@ -331,9 +337,11 @@ def crazypad(out: Path, boot: int) -> None:
         fl = flight_level_test(refs, diag_f)
         print(
             "  flight-level test (each airframe against its own normal flights; "
-            "the candidate's share signature):"
+            "the candidate's trim signature):"
         )
         _print_flight_level(fl)
+        print("  the same on the yaw trim alone (the rotor's torque; a battery seated otherwise leaves it):")
+        _print_flight_level(flight_level_test(refs, diag_f, only="trim_yaw"))
         others = []
         for lab in ("m1", "m2", "m4"):
             o = flight_level_test(refs, diag_f, label=lab)

@@ -7,7 +7,7 @@ vehicle before the damage"); theta is fitted by least squares of the candidate's
 residual (each channel weighted by its residual std on the nominal flight) and must come back
 within 15 %, on the right rotor; a CoM offset and a weaker rotor are told apart by the moment and
 force channels. Without the attitude and the IMU (a CrazyPAD-like log) ``rotor_thrust_loss``
-falls back on the thrust norm and the trim shares and must still give the loss within 15 % and the
+falls back on the thrust norm and the trims and must still give the loss within 15 % and the
 rotor; the first-order share signature is checked against the exact trim; the rotor order follows
 the log's labels; and on the real CrazyPAD logs (skipped without them) the cut rotor m3 fits."""
 
@@ -280,8 +280,8 @@ def test_rotor_loss_norm_and_share_signature_without_attitude(nominal, effect_fl
     every = replay(bare_nom, model)
     assert {"specific_force_z", "moment_x"} <= set(every.skipped)  # no attitude, no gyro
     assert set(chans) <= set(every.channels), every.skipped
-    # with the attitude and the gyro the moments carry the trim: no trim shares there
-    assert "trim_share_m1" in replay(flight, model, ["trim_share_m1"]).skipped
+    # with the attitude and the gyro the moments carry the trim: no trims there
+    assert "trim_yaw" in replay(flight, model, ["trim_yaw"]).skipped
     ref = replay(bare_nom, model, chans)
     sigma = {c: float(ch.residual[ch.valid].std()) for c, ch in ref.channels.items()}
     res = replay(bare, model, chans)
@@ -295,6 +295,49 @@ def test_rotor_loss_norm_and_share_signature_without_attitude(nominal, effect_fl
     gains = [fit(shares, res, model, sigma, k)[1] for k in range(4)]
     assert int(np.argmax(gains)) == rotor, gains
     print("norm/share signature: true", theta, "rotor", rotor, "fitted", [f[0] for f in fits])
+
+
+def test_com_offset_and_rotor_loss_on_the_trims_told_apart_by_the_yaw_trim(nominal, effect_flights):
+    """Without the attitude and the IMU a CoM offset moves the roll and pitch trims only
+    (signature B of com_offset): fitted on the trims it comes back within 20 %; on the cut-rotor
+    flight it leaves the yaw trim unexplained, which the rotor loss explains, and on the offset
+    flight the rotor loss (any rotor) explains less than the offset does."""
+    flight, _, _, _ = nominal
+    bare_nom = crazypad_like(flight)
+    model = fit_nominal([bare_nom], vehicle="paper")
+    chans = list(cr.TRIM_CHANNELS)
+    ref = replay(bare_nom, model, chans)
+    sigma = {c: float(ch.residual[ch.valid].std()) for c, ch in ref.channels.items()}
+    com, loss = CANDIDATES["com_offset"], CANDIDATES["rotor_thrust_loss"]
+    trims = {
+        n: type(c)(**{**c.__dict__, "channels": tuple(chans)}) for n, c in (("com", com), ("loss", loss))
+    }
+    bare_com = crazypad_like(effect_flights["com_offset"])
+    assert com.needs(bare_com) is None
+    res = replay(bare_com, model, chans)
+    got, gain_com = fit(trims["com"], res, model, sigma)
+    theta, _ = TRUE["com_offset"]
+    for k, v in theta.items():
+        assert got[k] == pytest.approx(v, rel=0.2), got
+    # the offset leaves the yaw trim alone to first order (in flight the shares are unequal: 9 %)
+    d = com.delta(bare_com, model, res.channels["trim_yaw"].t, got, None)
+    rms = {c: float(np.sqrt(np.mean(d[c] ** 2))) for c in chans}
+    assert rms["trim_yaw"] < 0.15 * rms["trim_pitch"] and rms["trim_pitch"] > 1e-3, rms
+    assert max(fit(trims["loss"], res, model, sigma, k)[1] for k in range(4)) < 0.5 * gain_com
+    # the cut rotor: its yaw trim is what the offset cannot explain
+    res = replay(crazypad_like(effect_flights["rotor_thrust_loss"]), model, chans)
+    _, rotor = TRUE["rotor_thrust_loss"]
+    th_l, gain_l = fit(trims["loss"], res, model, sigma, rotor)
+    th_c, gain_c = fit(trims["com"], res, model, sigma)
+    assert gain_c < 0.5 * gain_l, (gain_c, gain_l)
+    yaw = res.channels["trim_yaw"]
+    left = {
+        n: float(
+            np.sum(((yaw.residual - c.delta(res.flight, model, yaw.t, th, r)["trim_yaw"])[yaw.valid]) ** 2)
+        )
+        for n, c, th, r in (("loss", loss, th_l, rotor), ("com", com, th_c, None))
+    }
+    assert left["com"] > 2 * left["loss"], left
 
 
 def test_share_signature_against_the_exact_trim():
@@ -359,7 +402,8 @@ def test_crazypad_cut_rotor_fits_on_norm_and_shares(real_data):
     fitted on every rotor through the norm/share signature, the rotors named by the log's labels
     (simulator rotor 1, rear-left, is the log's m3); the cut rotor and its diagonal partner (same
     spin) fit a loss, the two of the other spin none (their shares drop); the 2 mm cut fits a
-    loss at least as large as the 1 mm cut on m3."""
+    loss at least as large as the 1 mm cut on m3; and on each airframe the cut flights' yaw trim
+    departs from its normal flights' (the cut rotor's torque lost)."""
     from eval.gap.diagnose import diagnose, read_paths
 
     root = real_data / "crazypad"
@@ -376,7 +420,7 @@ def test_crazypad_cut_rotor_fits_on_norm_and_shares(real_data):
         assert d.rotors.labels == ["m1", "m3", "m4", "m2"]
         at = d.attribution
         assert "rotor_thrust_loss" not in at.skipped, at.skipped
-        assert {"specific_force_norm", "trim_share_m3"} <= set(at.channels)
+        assert {"specific_force_norm", "trim_yaw"} <= set(at.channels)
         rows = {t["rotor"]: t for t in at.tried if t["step"] == 1}
         assert set(rows) == {"m1", "m2", "m3", "m4"}
         assert rows["m3"]["rotor_index"] == 1
@@ -385,4 +429,15 @@ def test_crazypad_cut_rotor_fits_on_norm_and_shares(real_data):
         assert fitted["m2"] < 1e-6 and fitted["m4"] < 1e-6, (cut, fitted)
         loss[cut] = fitted["m3"]
         print("CrazyPAD", cut, "fitted", fitted, "claims", [(c.effect, c.rotor) for c in at.claims])
+        # where the gap lies: each airframe's cut flights trim yaw toward the cut rotor's spin
+        # (its torque lost), beyond the spread of the same airframe's normal flights
+        yaw = {"ref": {}, "cut": {}}
+        for key, lfs in (("ref", d.references), ("cut", list(d.fit) + list(d.heldout))):
+            for lf in lfs:
+                ch = replay(lf.flight, d.calibration.model, ["trim_yaw"]).channels["trim_yaw"]
+                yaw[key].setdefault(lf.flight.metadata["airframe"], []).append(ch.residual[ch.valid].mean())
+        assert set(yaw["cut"]) == {"E8", "E9"}, yaw  # the 2 mm set's E9 files: commands from the mixer
+        for unit, ys in yaw["cut"].items():
+            r = np.asarray(yaw["ref"][unit])
+            assert np.mean(ys) - r.mean() > 1.5 * r.std(ddof=1), (cut, unit, ys, r)
     assert loss["2mm"] >= loss["1mm"], loss

@@ -282,8 +282,10 @@ def test_crazypad_cut_propeller(real_data, tmp_path):
     assert tuple(s) == SUMMARY_KEYS
     k = s["calibration"]["params"]["thrust_coefficient"]
     assert len(k["per_flight"]) == 12  # the twelve normal flights
-    # the E9 files of this folder log the controller, not the motors: excluded with the reason
+    # the E9 files of this folder log the controller, not the motors: their commands come from
+    # the firmware's mixer, and the gyro channels the normal flights lack are not compared
     md = (out / "report.md").read_text()
-    assert "E9_log00.csv: no motor stream" in md
+    assert "no motor stream" not in md
+    assert "not compared (replayed on diagnosed flights only" in md and "moment_z" in md
     # CrazyPAD's m3 is its rear-left rotor, the simulator's rotor 1
     assert "| 1 | rear-left | 2 | m3 |" in md

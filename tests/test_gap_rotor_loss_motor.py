@@ -1,6 +1,6 @@
 """The motor chain of the ``rotor_thrust_loss`` candidate (issue 17): the per-input losses of a
 cut propeller and the thrust's exponent in the input, against the simulator's DC-motor steady
-state; the Crazyflie preset's loss recovered from the norm and trim shares of a simulated
+state; the Crazyflie preset's loss recovered from the norm and trims of a simulated
 CrazyPAD-like log (where the quadratic-law signature came back 1.7-1.9 times too large); the
 Crazyflie reader's command law (the firmware's battery compensation, checked on the PWM) and
 airframe; and on the real CrazyPAD logs (skipped without them) both recorded on every motor file."""
@@ -99,7 +99,7 @@ def _fly(cfg: dict | None = None, seed: int = 3):
 
 
 def _fit(res, model, sigma, rotor):
-    """Weighted least-squares loss of the (linear) candidate on the norm and trim shares, and its
+    """Weighted least-squares loss of the (linear) candidate on the norm and trims, and its
     gain (the drop of the weighted residual energy)."""
     cand = CANDIDATES["rotor_thrust_loss"]
     num = den = ssr = 0.0
@@ -112,9 +112,9 @@ def _fit(res, model, sigma, rotor):
     return f, 2 * f * num - f * f * den
 
 
-def test_crazyflie_preset_loss_recovered_from_norm_and_trim_shares():
+def test_crazyflie_preset_loss_recovered_from_norm_and_trims():
     """A simulated Crazyflie (the preset's coreless motor, esc_mapping on) with a cut rotor, seen
-    as CrazyPAD sees it: the loss fitted on specific_force_norm and the trim shares comes back
+    as CrazyPAD sees it: the loss fitted on specific_force_norm and the trims comes back
     within 15 % and on the right rotor (the quadratic-law signature without the motor chain gave
     1.85 times the loss)."""
     f_true, rotor = 0.12, 1

@@ -21,6 +21,6 @@ command over it.
 
 # the channel modules beyond eval.gap.replay's own register themselves on import: importing any
 # part of eval.gap makes every channel available (replay() evaluates all registered ones):
-# channels_rot (moment_x/y/z, rotor_line[_yaw]_m1..4, trim_share_m1..4), channels_sensor
+# channels_rot (moment_x/y/z, rotor_line[_yaw]_m1..4, trim_roll/pitch/yaw), channels_sensor
 # (gyro_kinematic_*, baro_height, anemometer_flow_*), channels_network (network_velocity_x/y/z)
 from . import channels_network, channels_rot, channels_sensor  # noqa: E402,F401

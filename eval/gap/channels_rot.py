@@ -61,13 +61,31 @@ aerodynamic torque ``Q_k = kappa T_k``::
   thrust follows ``esc.command`` with the motor's time constant: prefer ``esc.rpm``; the channel
   says which input it used through the model).
 
-Trim shares: ``trim_share_m1..4`` (1), where the moments cannot be formed
-----------------------------------------------------------------------------
-The motor shares ``u_j / sum_i u_i`` (``motor_share_m<j>``'s measurement and nominal), replayed
-only on flights whose moment channels cannot be (no gyro and no attitude quaternion: CrazyPAD's
-Crazyflie logs). The attitude loop's trim in the shares is then the rotational signature of a
-per-rotor change (:mod:`eval.gap.candidates.rotor_thrust_loss`, signature B); where the moment
-channels exist they carry the same trim, and the trim shares are not replayed.
+Trims: ``trim_roll``, ``trim_pitch``, ``trim_yaw`` (1), where the moments cannot be formed
+----------------------------------------------------------------------------------------------
+The attitude and yaw loops' integrators trim the motor inputs until the moments balance; on a
+flight whose moment channels cannot be replayed (no full attitude: CrazyPAD's Crazyflie logs)
+that trim, seen in the motor shares ``s_i = u_i / sum_j u_j`` (``motor_share_m<j>``'s
+measurement and nominal), is the rotational signature of a per-rotor change
+(:mod:`eval.gap.candidates.rotor_thrust_loss`, signature B). The three channels are the shares'
+moment patterns, in the simulator's rotor order with the preset's geometry (FRD):
+
+    trim_roll = sum_i s_i (-r_i,y) / mean |r_y|,   trim_pitch = sum_i s_i r_i,x / mean |r_x|,
+    trim_yaw = sum_i s_i spin_i
+
+(on an X quad each is the two shares on one side less the two on the other; the shares sum to
+1, so the three carry all that the four shares do). Measured and nominal alike: the nominal
+shares' trims (:func:`eval.gap.replay.nominal_shares`, per airframe where the model has them).
+The patterns separate what moves them: a centre of mass off the centre (a battery seated
+differently) moves roll and pitch only (:mod:`eval.gap.candidates.com_offset`, signature B),
+the rotors' torques move the yaw, and a rotor's thrust per input moves roll, pitch and, through
+the yaw balance, yaw (:mod:`eval.gap.candidates.rotor_thrust_loss`), so the candidates are
+compared on the same three channels and the localisation says which trim departs. On
+CrazyPAD's normal flights, per airframe (:attr:`eval.gap.replay.NominalModel.motor_share_by_airframe`),
+the flight means of the three spread by 0.020, 0.009, 0.012 (E8: roll, pitch, yaw) and 0.005,
+0.010, 0.007 (E9), the roll and pitch in clusters by session; the cut flights' yaw trims lie
+0.02-0.07 above their airframe's nominal. Where the moment
+and force channels exist they carry the same trim, and these channels are not replayed.
 
 Valid samples: airborne only (phase != ``floor``: the floor's contact moments are not modelled).
 The inertia and the rotor geometry are the preset's that the flight's metadata names
@@ -116,6 +134,7 @@ from .replay import (
     _ground_ratio,
     _has,
     _input_values,
+    _needs_force,
     attitude,
     register_channel,
 )
@@ -381,48 +400,72 @@ for _i in range(3):
 
 
 # --------------------------------------------------------------------------------------------
-# trim shares: the motor shares where the moments cannot be replayed
+# trims: the attitude loop's roll, pitch and yaw trim in the motor shares, where the moments
+# cannot be replayed
 # --------------------------------------------------------------------------------------------
-#: ``trim_share_m<j>`` (``j`` the log's ``esc`` column, 1-based, as ``motor_share_m<j>``)
-TRIM_CHANNELS = tuple(f"trim_share_m{j + 1}" for j in range(4))
+#: ``trim_roll``, ``trim_pitch``, ``trim_yaw`` (module docstring, "Trims")
+TRIM_CHANNELS = ("trim_roll", "trim_pitch", "trim_yaw")
 
 
-def _trim_channel(j: int) -> Channel:
-    """``trim_share_m<j>``: the share ``u_j / sum_i u_i`` of the airborne samples (the same
-    measurement and nominal as :mod:`eval.gap.replay`'s ``motor_share_m<j>``), replayed only on
-    flights whose moment channels cannot be formed (no body rate or no preset: a CrazyPAD log).
-    There the attitude loop's trim, seen in the shares, stands in for the rotational dynamics: a
-    per-rotor thrust or torque change moves the inputs the loop settles on. Where the moment
-    channels exist they carry the same trim (the predicted moment of the trimmed inputs against
-    the measured one) and these channels are not replayed, so a candidate is not compared twice
-    on one signature."""
-    base = CHANNELS[f"motor_share_m{j + 1}"]
+def trim_patterns(geometry: RotorGeometry) -> np.ndarray:
+    """``C`` (3, 4), simulator rotor order: the rows are the roll, pitch and yaw patterns
+    ``-r_y / mean |r_y|``, ``r_x / mean |r_x|`` and the spin ``s`` (FRD; module docstring)."""
+    p = geometry.positions
+    return np.stack(
+        [
+            -p[:, 1] / np.mean(np.abs(p[:, 1])),
+            p[:, 0] / np.mean(np.abs(p[:, 0])),
+            geometry.spin.astype(float),
+        ]
+    )
+
+
+def trims(flight: Flight, shares: np.ndarray, vehicle: Any = None) -> np.ndarray:
+    """The trims (n, 3) of motor shares ``shares`` (n, 4) in the log's column order."""
+    g = rotor_geometry(vehicle or flight_vehicle(flight))
+    return shares[:, rotor_columns(flight, g)] @ trim_patterns(g).T
+
+
+def _trim_channel(axis: int) -> Channel:
+    """One of ``trim_roll``, ``trim_pitch``, ``trim_yaw`` (module docstring, "Trims")."""
+    bases = [CHANNELS[f"motor_share_m{j + 1}"] for j in range(4)]
 
     def needs(flight: Flight) -> str | None:
-        r = base.needs(flight)
+        r = bases[0].needs(flight)
         if r is not None:
             return r
         from .phases import motor_input
 
         if motor_input(flight)[2].shape[1] != 4:
-            return "the trim shares need four rotors"
-        if _needs(flight) is None:
-            return "the moment channels replay this flight (they carry the trim)"
+            return "the trims need four rotors"
+        if flight_vehicle(flight) is None:
+            return "vehicle preset unknown (metadata 'vehicle_preset'): the trims take its geometry"
+        if _needs(flight) is None and _needs_force(flight) is None:
+            return "the moment and force channels replay this flight (they carry the trim)"
         return None
 
+    def measured(flight: Flight) -> tuple[np.ndarray, np.ndarray]:
+        cols = [b.measured(flight) for b in bases]
+        return cols[0][0], trims(flight, np.stack([c[1] for c in cols], axis=1))[:, axis]
+
+    def predicted(flight: Flight, model: NominalModel | None, t: np.ndarray) -> np.ndarray:
+        sh = np.stack([b.predicted(flight, model, t) for b in bases], axis=1)
+        return trims(flight, sh)[:, axis]
+
     return Channel(
-        TRIM_CHANNELS[j],
+        TRIM_CHANNELS[axis],
         "1",
-        base.measured,
-        base.predicted,
+        measured,
+        predicted,
         needs,
         needs_model=False,
         valid=_airborne,
-        description=f"motor {j + 1}'s share where the moments cannot be replayed (the trim)",
+        description=f"the {('roll', 'pitch', 'yaw')[axis]} trim in the motor shares, where the "
+        "moments cannot be replayed",
     )
 
 
-for _j in range(4):
+for _j in range(3):
     register_channel(_trim_channel(_j))
 
 

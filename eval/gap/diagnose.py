@@ -270,6 +270,9 @@ def _model_vector(m: NominalModel, labels: Sequence[str]) -> dict[str, float]:
         out[f"linear_drag_{ax}"] = d
     for i, s in enumerate(m.motor_share):
         out[f"motor_share_{labels[i] if i < len(labels) else i + 1}"] = s
+    for unit, shares in sorted(m.motor_share_by_airframe.items()):  # each airframe's own nominal
+        for i, s in enumerate(shares):
+            out[f"motor_share_{labels[i] if i < len(labels) else i + 1}_{unit}"] = s
     return out
 
 
@@ -280,6 +283,9 @@ def _units(m: NominalModel, labels: Sequence[str]) -> dict[str, str]:
         out[f"linear_drag_{ax}"] = "1/s"
     for i in range(len(m.motor_share)):
         out[f"motor_share_{labels[i] if i < len(labels) else i + 1}"] = "1"
+    for unit, shares in sorted(m.motor_share_by_airframe.items()):
+        for i in range(len(shares)):
+            out[f"motor_share_{labels[i] if i < len(labels) else i + 1}_{unit}"] = "1"
     return out
 
 
@@ -294,6 +300,31 @@ def _fit_quiet(flights: Sequence[Flight], vehicle: str | None) -> NominalModel |
         return fit_nominal(flights, vehicle=vehicle)
     except ValueError:
         return None
+
+
+def _reference_channels_only(fit_r, ho_r, ref_r):
+    """``(fit_r, ho_r, dropped)``: the diagnosed flights' replays without the channels that no
+    reference flight replays (e.g. the moment channels of a log whose gyro its reference logs do
+    not carry): with reference flights the noise, the flight-to-flight offsets and the gap's
+    departure are all measured against them, so a channel they lack has no nominal to depart
+    from. Each dropped channel goes to the replay's ``skipped`` with the reason."""
+    from .replay import ReplayResult
+
+    have = set().union(*(r.channels for r in ref_r))
+    dropped = sorted({c for r in list(fit_r) + list(ho_r) for c in r.channels} - have)
+    if not dropped:
+        return fit_r, ho_r, []
+    why = "replayed on no reference flight (no nominal flight to compare with)"
+
+    def strip(r):
+        return ReplayResult(
+            r.name,
+            r.flight,
+            {c: v for c, v in r.channels.items() if c in have},
+            {**r.skipped, **{c: why for c in r.channels if c not in have}},
+        )
+
+    return [strip(r) for r in fit_r], [strip(r) for r in ho_r], dropped
 
 
 def _t0(name: str, sp) -> float:
@@ -440,6 +471,7 @@ def calibrate(
     k = len(base.motor_share)
     if not fit_shares:
         base.motor_share = tuple([1.0 / k] * k)
+        base.motor_share_by_airframe = {}
         base.notes.append("motor shares kept at the preset's 1/K (no reference flights)")
         not_fitted["motor_share"] = (
             "kept at the preset's 1/K: without reference flights, shares fitted on the diagnosed "
@@ -723,6 +755,13 @@ def diagnose(
     fit_r = [replay(lf.flight, model, name=lf.name) for lf in sp.fit]
     ho_r = [replay(lf.flight, model, name=lf.name) for lf in sp.heldout]
     ref_r = [replay(lf.flight, model, name=lf.name) for lf in refs]
+    if ref_r:
+        fit_r, ho_r, dropped = _reference_channels_only(fit_r, ho_r, ref_r)
+        if dropped:
+            notes.append(
+                "not compared (replayed on diagnosed flights only, on no reference flight: no "
+                "nominal flight to take their noise and offsets from): " + ", ".join(dropped)
+            )
     stage("localise")
     loc_ref = ref_r if ref_r else fit_r
     loc_diag = (fit_r + ho_r) if ref_r else ho_r

@@ -92,6 +92,12 @@ Other channels
 --------------
 * ``motor_share_m<i>`` (1): ``u_i / sum_j u_j`` against the nominal share (fitted on the fit split,
   ``1/K`` without one); airborne samples only. A weak rotor makes the controller command it more.
+  Where the fit flights name their airframes (``metadata["airframe"]``: CrazyPAD's two
+  Crazyflies) and there are two or more, each airframe's own mean shares are its nominal
+  (:attr:`NominalModel.motor_share_by_airframe`): a sound vehicle's trim is its own (rotor and
+  propeller spread, the battery's seat), CrazyPAD's differing between its two by 0.02-0.04 of a
+  share, several times a 1 mm tip cut's change; a flight of another airframe takes the pooled
+  shares.
 * ``imu_kinematic_x/y/z`` (m/s^2 FRD): ``imu.accel`` against ``R^T (a_mocap - g)``; the part of the
   accelerometer no rigid-body motion explains (vibration, turbulence, sensor errors). ``a_mocap``
   is :func:`acceleration_ned`: the mocap's acceleration, else the derivative of its velocity,
@@ -154,6 +160,8 @@ class NominalModel:
     gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gyro_bias_between: tuple[float, float, float] = (GYRO_TURN_ON_SIGMA,) * 3
     motor_share: tuple[float, ...] = ()
+    # per airframe (metadata["airframe"]) where the fit flights name two or more (module docstring)
+    motor_share_by_airframe: dict[str, tuple[float, ...]] = field(default_factory=dict)
     gravity: float = GRAVITY
     vehicle: str | None = None
     mass: float | None = None
@@ -186,6 +194,7 @@ class NominalModel:
             "gyro_bias": list(self.gyro_bias),
             "gyro_bias_between": list(self.gyro_bias_between),
             "motor_share": list(self.motor_share),
+            "motor_share_by_airframe": {k: list(v) for k, v in self.motor_share_by_airframe.items()},
             "mass": self.mass,
             "drag_by_symmetry": self.drag_by_symmetry,
             "parasitic_drag": self.drag_params is not None,
@@ -485,10 +494,18 @@ def measured_specific_force(flight: Flight) -> tuple[np.ndarray, np.ndarray, str
 
 
 def measured_specific_force_norm(flight: Flight) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(t, |f|)`` from ``imu.accel``, else ``|a_mocap - g|`` (no attitude needed)."""
+    """``(t, |f|)`` from ``imu.accel``, else ``|a_mocap - g|`` (no attitude needed) where the mocap
+    gives its acceleration or velocity, else the body-z accelerometer of a controller log
+    (``controller.accel_z``, :mod:`flightlog.crazyflie`: ``|f_z|``, the in-plane specific force,
+    drag only, left out as second order in hover), else ``|a_mocap - g|`` from the second derivative
+    of the mocap position."""
     if "imu" in flight and "accel" in flight["imu"].fields:
         imu = flight["imu"]
         return imu.t, np.linalg.norm(np.asarray(imu.fields["accel"], float), axis=1)
+    mo = flight["mocap"].fields if "mocap" in flight else {}
+    if "acceleration" not in mo and "velocity" not in mo and _has(flight, "controller.accel_z"):
+        c = flight["controller"]
+        return c.t, np.abs(np.asarray(c.fields["accel_z"], float))
     acc = acceleration_ned(flight)
     if acc is None:
         return None
@@ -674,6 +691,15 @@ def _airborne(flight: Flight, t: np.ndarray) -> np.ndarray:
     return phases_of(flight, t).labels != "floor"
 
 
+def nominal_shares(flight: Flight, model: NominalModel | None) -> tuple[float, ...]:
+    """The nominal motor shares of ``flight``: its airframe's where the model has them, else the
+    pooled ones (empty without a model)."""
+    if model is None:
+        return ()
+    unit = flight.metadata.get("airframe") if isinstance(flight.metadata, dict) else None
+    return tuple(model.motor_share_by_airframe.get(unit, model.motor_share)) if unit else model.motor_share
+
+
 def _share_channel(i: int) -> Channel:
     def needs(flight: Flight) -> str | None:
         mot = motor_input(flight)
@@ -688,7 +714,8 @@ def _share_channel(i: int) -> Channel:
 
     def predicted(flight: Flight, model: NominalModel | None, t: np.ndarray) -> np.ndarray:
         k = motor_input(flight)[2].shape[1]
-        share = model.motor_share[i] if model is not None and len(model.motor_share) > i else 1.0 / k
+        shares = nominal_shares(flight, model)
+        share = shares[i] if len(shares) > i else 1.0 / k
         return np.full(len(t), share)
 
     return Channel(
@@ -839,6 +866,7 @@ def fit_nominal(
     full_rows: list[dict[str, Any]] = []
     norm_rows: list[tuple[np.ndarray, np.ndarray]] = []
     shares: list[np.ndarray] = []
+    units: list[str | None] = []
     for f in flights:
         full = _needs_force(f) is None
         if full:
@@ -883,6 +911,7 @@ def fit_nominal(
         uu = u[air]
         tot = uu.sum(axis=1)
         shares.append((uu[tot > 0] / tot[tot > 0, None]).mean(axis=0))
+        units.append(f.metadata.get("airframe") if isinstance(f.metadata, dict) else None)
         model.fitted_on.append(name)
     if not full_rows and not norm_rows:
         raise ValueError("fit_nominal: no airborne samples in the fit flights")
@@ -975,6 +1004,14 @@ def fit_nominal(
     if fit_accel_bias:
         _fit_gyro_bias(model, flights)
     model.motor_share = tuple(float(x) for x in np.mean(shares, axis=0))
+    named = sorted({u for u in units if u})
+    if len(named) >= 2:
+        model.motor_share_by_airframe = {
+            u: tuple(
+                float(x) for x in np.mean([s for s, v in zip(shares, units, strict=True) if v == u], axis=0)
+            )
+            for u in named
+        }
     return model
 
 

@@ -17,6 +17,19 @@ and the yaw moment are unchanged: ``specific_force_*`` and ``moment_z`` tell it 
 trims it out (the front/rear thrust split ``(l + d_x) / (l - d_x)``), so the measured moment is
 ~0 while the moment predicted from the rotors is ``-dM``: the residual is ``dM``. Linear.
 
+Signature B, the trims (logs without a full attitude: CrazyPAD). Where the moments cannot be
+formed the loop's trim is read in the motor shares (:mod:`eval.gap.channels_rot`, "Trims"): the
+thrusts move by ``dT = A_0^-1 (0, -d_y T, d_x T, 0)`` (``A_0`` the load map of
+:mod:`eval.gap.candidates.rotor_thrust_loss`: total, roll, pitch, yaw), the inputs by ``dT_i /
+(p T_i)`` (``p`` the thrust's exponent in the input, :func:`rotor_thrust_loss.motor_chain`) and
+the shares by ``s_i (e_i - sum_j s_j e_j)`` with ``e_i`` that relative change: on an X quad
+``trim_roll = -d_y / (p l_y)`` and ``trim_pitch = d_x / (p l_x)`` (``l`` the mean hub
+distance along the axis), ``trim_yaw`` unchanged to first order (at equal thrusts; in a manoeuvring
+flight about a tenth of the pitch trim's change). There ``trim_yaw`` tells it from a weaker
+rotor, whose yaw trim a CoM offset does not make; a battery seated differently from flight to
+flight is such an offset (CrazyPAD's normal flights: their roll and pitch trims fall in clusters
+by session, 0.02-0.05 apart).
+
 ``sim_config``: ``{"effects": "+com_offset", "vehicle": {"com_offset": {"offset_frd": [x, y, z]}}}``.
 
 Ranges: fit +-5 cm per axis; selftest 0.5 .. 1.5 cm forward and -1.5 .. -0.5 cm (left) on the
@@ -32,22 +45,61 @@ import numpy as np
 
 from flightlog import Flight
 
+from .. import channels_rot as cr
 from . import _rigid
 from .base import Candidate, ParamSpec, register_candidate
 
 __all__ = ["CANDIDATE"]
 
-CHANNELS = ("moment_x", "moment_y")
+MOMENT_CHANNELS = ("moment_x", "moment_y")
+CHANNELS = MOMENT_CHANNELS + cr.TRIM_CHANNELS
+
+
+def _needs(flight: Flight) -> str | None:
+    a = _rigid.needs_moment(flight)
+    if a is None or cr.CHANNELS["trim_yaw"].needs(flight) is None:
+        return None
+    return f"{a}; and for the trims: {cr.CHANNELS['trim_yaw'].needs(flight)}"
+
+
+def trim_delta(flight: Flight, model: Any, t: np.ndarray, dx: float, dy: float) -> dict[str, np.ndarray]:
+    """The trims' change (signature B, module docstring) on ``t`` for an offset ``(dx, dy)``."""
+    from .rotor_thrust_loss import SHARE_FLOOR, motor_chain, rotor_inputs
+
+    g = _rigid.geometry(model)
+    thr = _rigid.thrusts(flight, model, t)
+    u = rotor_inputs(flight, model, t)
+    _, p = motor_chain(flight, model, thr, u)
+    pos = g.positions
+    a0 = np.stack([np.ones(4), -pos[:, 1], pos[:, 0], g.spin * g.torque_ratio])
+    total = thr.sum(axis=1)
+    rhs = np.stack([np.zeros_like(total), -dy * total, dx * total, np.zeros_like(total)], axis=1)
+    dthr = np.linalg.solve(a0, rhs.T).T
+    ok = np.all(u > SHARE_FLOOR * np.mean(u, axis=1, keepdims=True), axis=1) & np.all(thr > 0, axis=1)
+    e = np.where(ok[:, None], dthr / np.where(thr > 0, thr, 1.0), 0.0) / np.broadcast_to(
+        np.asarray(p, float), thr.shape
+    )
+    us = np.where(ok[:, None], u, 1.0)
+    s = us / us.sum(axis=1, keepdims=True)
+    ds = s * (e - np.sum(s * e, axis=1, keepdims=True))
+    ds = np.where((ok & _rigid.airborne(flight, t))[:, None], ds, 0.0)
+    dtrim = ds @ cr.trim_patterns(g).T
+    return {c: dtrim[:, i] for i, c in enumerate(cr.TRIM_CHANNELS)}
 
 
 def _delta(flight: Flight, model: Any, t: np.ndarray, theta: Mapping[str, float], rotor: int | None):
     dx, dy = float(theta.get("offset_x", 0.0)), float(theta.get("offset_y", 0.0))
-    total = _rigid.thrusts(flight, model, t).sum(axis=1)
-    dm = np.stack([dy * total, -dx * total, np.zeros_like(total)], axis=1)
-    dm = _rigid.smooth_moment(t, dm)
-    air = _rigid.airborne(flight, t)
-    m = np.where(air[:, None], dm, 0.0)
-    return {"moment_x": m[:, 0], "moment_y": m[:, 1]}
+    out: dict[str, np.ndarray] = {}
+    if _rigid.needs_moment(flight) is None:
+        total = _rigid.thrusts(flight, model, t).sum(axis=1)
+        dm = np.stack([dy * total, -dx * total, np.zeros_like(total)], axis=1)
+        dm = _rigid.smooth_moment(t, dm)
+        air = _rigid.airborne(flight, t)
+        m = np.where(air[:, None], dm, 0.0)
+        out.update({"moment_x": m[:, 0], "moment_y": m[:, 1]})
+    if cr.CHANNELS["trim_yaw"].needs(flight) is None:
+        out.update(trim_delta(flight, model, t, dx, dy))
+    return out
 
 
 def _sim_config(theta: Mapping[str, float], rotor: int | None = None) -> dict[str, Any]:
@@ -69,9 +121,10 @@ CANDIDATE = register_candidate(
         channels=CHANNELS,
         delta=_delta,
         sim_config=_sim_config,
-        needs=_rigid.needs_moment,
+        needs=_needs,
         linear=True,
-        description="centre of mass off the geometric centre: roll/pitch moment of the thrust",
+        description="centre of mass off the geometric centre: roll/pitch moment of the thrust, or "
+        "the roll/pitch trims where the log has no full attitude",
         tags=("dynamics", "mass"),
     )
 )

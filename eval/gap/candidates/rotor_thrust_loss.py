@@ -32,10 +32,11 @@ formed. Two channels remain (:mod:`eval.gap.replay`):
   ``(1 - f) T_k``, so the measured norm is lower by ``f T_k / m = f k_T r_ge u_k^2``:
   ``delta = -f k_T r_ge u_k^2`` (exact, linear in ``f``; the in-plane forces are second order in
   hover and left out, as in the channel).
-* ``trim_share_m<j>`` (1; :mod:`eval.gap.channels_rot`: ``motor_share_m<j>``'s measurement and
-  nominal, replayed only where the moment channels cannot be): ``s_j = u_j / sum_i u_i`` (the
-  channel's input: ``esc.command``, else ``esc.rpm``, else ``esc.pwm``; ``j`` the log's column)
-  against the nominal share. The attitude and yaw loops' integrators
+* ``trim_roll``, ``trim_pitch``, ``trim_yaw`` (1; :mod:`eval.gap.channels_rot`, "Trims": the
+  moment patterns of the motor shares ``s_j = u_j / sum_i u_i``, replayed only where the moment
+  channels cannot be; the channel's input: ``esc.command``, else ``esc.rpm``, else ``esc.pwm``)
+  against the nominal shares' trims: the share change below, mapped through the same patterns.
+  The attitude and yaw loops' integrators
   trim the inputs until the net force and the three moments are what the flight needs; with the
   weak rotor the same net load needs other inputs. Quasi-static trim, ``T_i = c u_i^2`` (``c`` the
   common coefficient of sound rotors): with ``A`` the 4 x 4 map from the rotor thrusts to the net
@@ -78,7 +79,7 @@ formed. Two channels remain (:mod:`eval.gap.replay`):
 Which signature a flight gets: A where the flight supports the force and moment channels
 (:func:`_rigid.needs_force_and_moment`), plus the norm change ``-phi_T T_k / m`` (the norm channel
 is replayed on every flight with a measured force); else B (the motors and a measured ``|f|``).
-The trim shares are replayed only where the moment channels are not: where both could be, the
+The trims are replayed only where the moment channels are not: where both could be, the
 moments carry the trim already (the predicted moment of the trimmed inputs against the measured
 one), and the other rigid-body candidates (``com_offset``, ``added_mass``) are compared on the same
 channels.
@@ -129,8 +130,9 @@ ones (second order, as in the simulator).
 
 Told apart from ``com_offset`` (whose hover moment can mimic the roll/pitch part) by
 ``specific_force_z`` and ``moment_z``, which a CoM offset leaves unchanged; from ``added_mass``
-by the moments. On signature B the rotor is told by the share pattern (the cut rotor up, its
-diagonal partner down by half as much as the other two).
+by the moments. On signature B from ``com_offset`` (signature B: roll and pitch trims only) by
+``trim_yaw``; the rotor among the two of one spin, whose yaw trims are the same, only by its
+thrust part in roll and pitch, which a centre of mass moved along their diagonal mimics.
 
 ``sim_config``: ``{"effects": "+rotor_thrust_loss", "vehicle": {"rotor_thrust_loss":
 {"thrust_loss": [..4..]}}}`` (the ``--config`` path of ``aio generate``: ``[vehicle]`` overrides
@@ -159,7 +161,7 @@ from .base import Candidate, ParamSpec, register_candidate
 __all__ = ["CANDIDATE", "share_coefficients", "share_delta", "signature", "torque_loss_of"]
 
 FORCE_CHANNELS = ("specific_force_z", "moment_x", "moment_y", "moment_z")
-SHARE_CHANNELS = cr.TRIM_CHANNELS  # trim_share_m1..4: the motor shares where no moment channel is
+SHARE_CHANNELS = cr.TRIM_CHANNELS  # trim_roll/pitch/yaw: the shares' trims where no moment channel is
 NORM_CHANNELS = ("specific_force_norm", *SHARE_CHANNELS)
 CHANNELS = FORCE_CHANNELS + NORM_CHANNELS
 #: the torque loss per thrust loss (the simulator effect's default rule, below its cap)
@@ -307,6 +309,10 @@ def per_input_losses(sigma: np.ndarray, f: float) -> tuple[np.ndarray, np.ndarra
     return f * pt / F_REF, f * pq / F_REF
 
 
+#: a sample's trim-share delta is zero where a rotor's input is below this fraction of the mean
+SHARE_FLOOR = 0.25
+
+
 def share_coefficients(geometry: cr.RotorGeometry, rotor: int) -> np.ndarray:
     """``kappa s_k w_i`` (4,), ``w = A_0^-1 e_yaw`` from the preset's geometry: the thrust pattern
     of a unit yaw moment times rotor ``k``'s torque arm (module docstring, signature B; ``s_i s_k /
@@ -334,23 +340,25 @@ def share_delta(
     rotor: int,
     p: np.ndarray | float = 2.0,
 ) -> dict[str, np.ndarray]:
-    """``delta s_j`` of each ``trim_share_m<j>`` channel (``j`` the log's column, 1-based) on
-    ``t`` for the per-input thrust and torque losses ``phi_t``, ``phi_q`` (arrays on ``t``) of
-    simulator rotor ``rotor``, the thrust following each rotor's input as ``u^p`` locally (``p``
-    (n, 4) in rotor order or a number; 2 for the nominal model's quadratic law; module docstring,
-    signature B)."""
+    """The change of each trim channel (``trim_roll/pitch/yaw``: the share change ``delta s`` of
+    the module docstring through the trims' patterns) on ``t`` for the per-input thrust and torque
+    losses ``phi_t``, ``phi_q`` (arrays on ``t``) of simulator rotor ``rotor``, the thrust
+    following each rotor's input as ``u^p`` locally (``p`` (n, 4) in rotor order or a number; 2
+    for the nominal model's quadratic law; module docstring, signature B)."""
     g = _rigid.geometry(model)
-    cols = cr.rotor_columns(flight, g)
     u = rotor_inputs(flight, model, t)  # simulator rotor order
-    ok = np.all(u > 0, axis=1)
+    # a rotor near zero input (spin-up, a mixer's floor at takeoff) makes the ratio (u_k / u_i)^2
+    # meaningless: the quasi-static trim holds only with every rotor carrying load
+    ok = np.all(u > SHARE_FLOOR * np.mean(u, axis=1, keepdims=True), axis=1) & np.all(u > 0, axis=1)
     us = np.where(ok[:, None], u, 1.0)
     fb = (phi_q - phi_t)[:, None] * share_coefficients(g, rotor)[None, :] * (us[:, [rotor]] / us) ** 2
     fb[:, rotor] += phi_t
     fb = fb / np.broadcast_to(np.asarray(p, float), fb.shape)  # d ln u_i = -f b_i / p_i
     s = us / us.sum(axis=1, keepdims=True)
-    ds = s * (fb - np.sum(s * fb, axis=1, keepdims=True))
+    ds = s * (fb - np.sum(s * fb, axis=1, keepdims=True))  # simulator rotor order
     ds = np.where((ok & _rigid.airborne(flight, t))[:, None], ds, 0.0)
-    return {SHARE_CHANNELS[cols[i]]: ds[:, i] for i in range(4)}
+    dtrim = ds @ cr.trim_patterns(g).T  # the trims of the share change (linear)
+    return {c: dtrim[:, i] for i, c in enumerate(SHARE_CHANNELS)}
 
 
 def _delta(flight: Flight, model: Any, t: np.ndarray, theta: Mapping[str, float], rotor: int | None):
