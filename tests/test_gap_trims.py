@@ -98,3 +98,47 @@ def test_channels_no_reference_flight_carries_are_not_compared():
     assert "reference" in ho2[0].skipped["moment_x"] and ho2[0].skipped["gyro_x"] == "no gyro"
     same = _reference_channels_only(fit2, ho2, ref)
     assert same[2] == [] and same[0] is fit2
+
+
+def _as_crazypad(f: Flight) -> Flight:
+    return Flight(list(crazypad_like(f).streams.values()), {**f.metadata, "vehicle_preset": "crazyflie"})
+
+
+def _fly_cf(seed: int, cfg: dict | None = None) -> Flight:
+    from sim.dataset import GenerateConfig, fly_one
+
+    cfg = cfg or {}
+    g = GenerateConfig(
+        flights=1, duration=6.0, seed=seed, plan="manual", effects=cfg.get("effects", ""),
+        vehicle=cfg.get("vehicle", {}), arena=(6.0, 6.0, 3.0), vehicle_preset="crazyflie",
+    )  # fmt: skip
+    return fly_one(g, 0)
+
+
+@pytest.mark.parametrize("bare", [True, False], ids=["trims", "moments"])
+def test_a_rotor_and_its_same_spin_partner_are_confounded_by_a_com_offset(bare):
+    """A thrust loss on simulator rotor 1 is claimed on rotor 1; its diagonal partner of the same
+    spin (rotor 0) with a CoM offset along their diagonal makes the same force, yaw and, in gentle
+    flight, the same roll and pitch: fitted together with com_offset, rotor 0 explains as much,
+    and the claim lists it as not told apart (on the trims and on the moments alike). The rotors
+    of the other spin are not listed: their yaw differs."""
+    from eval.gap.attribute import JOINT_TIE, attribute
+    from eval.gap.candidates import CANDIDATES
+
+    cut = CANDIDATES["rotor_thrust_loss"].sim_config({"thrust_loss": 0.15}, 1)
+    noms = [_fly_cf(s) for s in (11, 12, 13)]
+    cuts = [_fly_cf(s, cut) for s in (21, 22, 23, 24)]
+    if bare:
+        noms, cuts = ([_as_crazypad(f) for f in fl] for fl in (noms, cuts))
+    model = fit_nominal(noms, vehicle="crazyflie")
+    res = [[replay(f, model) for f in fl] for fl in (noms, cuts[:2], cuts[2:])]
+    at = attribute(
+        res[1], res[2], model, reference=res[0], candidates=["rotor_thrust_loss", "com_offset"], n_boot=0
+    )
+    c = at.claims[0]
+    assert c.effect == "rotor_thrust_loss" and c.rotor_index == 1
+    assert c.params["thrust_loss"] == pytest.approx(0.15, rel=0.15)
+    assert set(c.rotor_decided_by) <= {"trim_roll", "trim_pitch", "moment_x", "moment_y"}
+    conf = {x["rotor"]: x for x in c.rotor_confounded}
+    assert set(conf) == {"m1"} and conf["m1"]["with"] == "com_offset" and conf["m1"]["ratio"] >= JOINT_TIE
+    assert "rotor_confounded" in c.to_summary(extra=True) and "rotor_confounded" not in c.to_summary()

@@ -136,6 +136,19 @@ channels where the claim's share exceeds the runner-up's by the most, largest fi
 half of the largest difference (at most 3); for a per-rotor claim the same against the next best
 rotor of the effect (:attr:`Claim.rotor_decided_by`).
 
+Confounded rotors
+-----------------
+A per-rotor claim's rotor is told from the next best rotor by ``rotor_decided_by``; where
+another candidate acts on those channels it can mimic the difference (a centre of mass moved
+along the diagonal of two rotors of one spin makes the roll and pitch of either rotor's loss).
+So for every linear, not per-rotor candidate acting on them, each other rotor of the claimed
+effect is fitted *together* with it on the fit split (one bounded least squares,
+:func:`_joint_dssr`), and the same for the claimed rotor; a rotor whose joint held-out dSSR is at
+least :data:`JOINT_TIE` of the claimed rotor's is listed in :attr:`Claim.rotor_confounded` with
+the candidate and the ratio: the logs do not tell those rotors apart once that candidate is
+allowed. The claim keeps its rotor (the best alone); the report says which others it is not told
+from.
+
 Shrink
 ------
 :func:`subtract` moves the claims' fitted deltas into the prediction (``predicted + delta``, so
@@ -216,6 +229,9 @@ class Claim:
     runner_up_channel_explained: dict[str, float] = field(default_factory=dict)
     rotor_runner_up: str | None = None  # per-rotor claims: the next best rotor of the same effect
     rotor_decided_by: list[str] = field(default_factory=list)  # channels that told the rotors apart
+    # per-rotor claims: the rotors not told apart from the claimed one once another candidate is
+    # fitted alongside (module docstring, "Confounded rotors"): {"rotor", "with", "ratio"}
+    rotor_confounded: list[dict[str, Any]] = field(default_factory=list)
     candidate: Candidate | None = field(default=None, repr=False, compare=False)
 
     def to_summary(self, extra: bool = False) -> dict[str, Any]:
@@ -234,6 +250,7 @@ class Claim:
                 runner_up=self.runner_up,
                 heldout_share=float(self.heldout_share),
                 z=float(self.z),
+                rotor_confounded=[dict(c) for c in self.rotor_confounded],
             )
         return out
 
@@ -766,6 +783,77 @@ class _Fitter:
         return best.x
 
 
+#: a rotor is not told apart from the claimed one when, each fitted together with another
+#: candidate, it explains at least this share of the claimed rotor's held-out dSSR
+JOINT_TIE = 0.9
+
+
+def _joint_dssr(entries: Sequence[_Entry], y_fit, y_held) -> float:
+    """Held-out dSSR of linear ``entries`` fitted together on the fit split: one bounded least
+    squares over the union of their series (each entry's basis where it has the series, zero
+    where it does not), scored like a single entry."""
+
+    def stack(split: str) -> tuple[list[int], list[np.ndarray]]:
+        ids: dict[int, int] = {}
+        for e in entries:
+            for sr in e.fit_series if split == "fit" else e.held_series:
+                ids.setdefault(id(sr), len(sr.y))
+        blocks = []
+        for k, n in ids.items():
+            cols, off = [], np.zeros(n)
+            for e in entries:
+                B = (e.basis_fit if split == "fit" else e.basis_held).get(k)
+                p = len(e.cand.params)
+                cols.append(B[:, :-1] if B is not None else np.zeros((n, p)))
+                if B is not None:
+                    off = off + B[:, -1]
+            blocks.append((np.concatenate(cols, axis=1), off))
+        return list(ids), blocks
+
+    fk, fb = stack("fit")
+    A = np.concatenate([a for a, _ in fb])
+    b = np.concatenate([y_fit[k] - o for k, (_, o) in zip(fk, fb, strict=True)])
+    lo = np.concatenate([e.cand.bounds()[0] for e in entries])
+    hi = np.concatenate([e.cand.bounds()[1] for e in entries])
+    x = sopt.lsq_linear(A, b, bounds=(lo, hi), method="bvls").x
+    hk, hb = stack("held")
+    out = 0.0
+    for k, (a, o) in zip(hk, hb, strict=True):
+        d = a @ x + o
+        out += float(np.sum(d * (2.0 * y_held[k] - d)))
+    return out
+
+
+def _confounded_rotors(
+    best_e: _Entry, fits, decided: Sequence[str], y_fit, y_held, rotor_labels
+) -> list[dict]:
+    """The rotors of the claimed per-rotor effect that another linear candidate, fitted together
+    with each, leaves as good as the claimed one (module docstring, "Confounded rotors"): for each
+    candidate that acts on the channels that told the rotors apart (``decided``), the joint
+    held-out dSSR of the other rotor with it against the claimed rotor's with it."""
+    rotors = [r[0] for r in fits if r[0].cand is best_e.cand and r[0].rotor != best_e.rotor and r[0].linear()]
+    others = [
+        r[0]
+        for r in fits
+        if r[0].cand is not best_e.cand
+        and not r[0].cand.per_rotor
+        and r[0].linear()
+        and set(r[0].keys) & set(decided)
+    ]
+    out = []
+    for c in others:
+        base = _joint_dssr([best_e, c], y_fit, y_held)
+        if not base > 0:
+            continue
+        for e in rotors:
+            ratio = _joint_dssr([e, c], y_fit, y_held) / base
+            if ratio >= JOINT_TIE:
+                out.append(
+                    {"rotor": _label(e.rotor, rotor_labels), "with": c.cand.name, "ratio": float(ratio)}
+                )
+    return out
+
+
 def _deltas(entry: _Entry, results, model, theta: np.ndarray, split: str) -> dict[int, np.ndarray]:
     if entry.linear():
         basis = entry.basis_fit if split == "fit" else entry.basis_held
@@ -1289,6 +1377,11 @@ def attribute(
         # a per-rotor claim: which channels told its rotor from the next best rotor
         rr = next((r for r in fits[1:] if r[0].cand is best_e.cand and r[0].rotor != best_e.rotor), None)
         rotor_decided = _decided(win_sh, _shares(rr[2], ssr_cur)) if rr is not None else []
+        confounded = (
+            _confounded_rotors(best_e, fits, rotor_decided, y_fit, y_held, rotor_labels)
+            if best_e.cand.per_rotor and best_e.linear()
+            else []
+        )
         claims.append(
             Claim(
                 effect=best_e.cand.name,
@@ -1308,6 +1401,7 @@ def attribute(
                 runner_up_channel_explained=ru_sh,
                 rotor_runner_up=_label(rr[0].rotor, rotor_labels) if rr is not None else None,
                 rotor_decided_by=rotor_decided,
+                rotor_confounded=confounded,
                 candidate=best_e.cand,
             )
         )

@@ -334,6 +334,19 @@ def _blocks(diag, figures: dict[str, bytes]) -> list[tuple]:
                     rows,
                 )
             )
+            for c in at.claims:
+                if getattr(c, "rotor_decided_by", None):
+                    b.append(("p", f"{c.effect}: rotor {c.rotor} told from {c.rotor_runner_up} by "
+                              f"{', '.join(c.rotor_decided_by)}."))  # fmt: skip
+                for cf in getattr(c, "rotor_confounded", None) or []:
+                    b.append(
+                        (
+                            "p",
+                            f"{c.effect}: rotor {c.rotor} is not told apart from {cf['rotor']} once "
+                            f"{cf['with']} is fitted with each: {cf['rotor']} with it explains "
+                            f"{cf['ratio']:.2f} of what {c.rotor} with it does on the held-out flights.",
+                        )
+                    )
         else:
             b.append(
                 ("p", "No candidate effect explains enough of the held-out residual: nothing is claimed.")
