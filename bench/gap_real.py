@@ -17,9 +17,20 @@ must-shows of issue 17, printed as they come out.
   speed-up of the lighter-loaded motor; tip cuts of 1 and 2 mm on a 23.5 mm blade are ~0.06 and
   ~0.13 per speed by the blade-element estimate of :mod:`sim.effects.rotor_damage`). Then the
   flight-level test of :func:`flight_level_test` (each airframe, E8 and E9, against its own normal
-  flights: the session-to-session spread of the shares as the noise) for the cut rotor m3 and the
-  other three, and the diagnosis run per airframe (the cut flights of one airframe against its own
-  normal flights).
+  flights: the session-to-session spread of the trims as the noise) for the cut rotor m3 on the
+  three trims and on the yaw trim alone, and for the other three rotors, and the diagnosis run per
+  airframe (the cut flights of one airframe against its own normal flights), with ``com_offset``
+  beside the rotor loss: its claim, and the rotors it is not told apart from
+  (:attr:`eval.gap.attribute.Claim.rotor_confounded`).
+  The 2 mm set's E9 files log the controller instead of the motors; their commands are the
+  firmware mixer's of the controller's (:func:`flightlog.crazyflie.mixer_commands`). Measured:
+  nothing claimed on either cut (best: m1, z 2.3 and 2.1 < 4); the top localised cell of the 2 mm
+  cut is ``trim_yaw`` (+11.6); the yaw trim alone gives a loss on m3 of 0.104 +- 0.034 (E8) and
+  0.074 +- 0.022 (E9) at 1 mm, 0.083 +- 0.034 and 0.229 +- 0.022 at 2 mm (combined 0.083 ->
+  0.185): it grows with the cut on E9, not on E8. The yaw trim does not tell m3 from m1 (the same
+  spin); roll and pitch would, but a CoM offset along their diagonal makes the same roll and
+  pitch, and the sessions' roll and pitch trims scatter by as much: E9 alone at 2 mm claims m1,
+  listed as not told apart from m3 with ``com_offset`` (ratio 0.99).
 * **Neural-Fly**: reference the ``nowind`` flights; diagnosed ``35wind`` (4.2 m/s, fit split) and
   ``70wind`` (8.5 m/s, held out); the wind effect, its fitted parameters (the logs declare their
   fan speeds, so the wind candidate fits the direction and the drag gain, each flight at its own
@@ -360,10 +371,14 @@ def crazypad(out: Path, boot: int) -> None:
                     [x for x in diag_f if x.flight.metadata.get("airframe") == unit],
                     [x for x in refs if x.flight.metadata.get("airframe") == unit],
                 ),
-                n_boot=boot, attribution_boot=boot, candidates=["rotor_thrust_loss"],
+                n_boot=boot, attribution_boot=boot, candidates=["rotor_thrust_loss", "com_offset"],
             )  # fmt: skip
             at_u = du.attribution
-            rows_u = [t for t in at_u.tried if t.get("step") == 1] if at_u is not None else []
+            rows_u = (
+                [t for t in at_u.tried if t.get("step") == 1 and t["effect"] == "rotor_thrust_loss"]
+                if at_u is not None
+                else []
+            )
             tried = "; ".join(
                 f"{t['rotor']} {t['params']['thrust_loss']:.3f} "
                 f"(held-out explained {t['heldout_explained']:.3f}, "
@@ -371,7 +386,18 @@ def crazypad(out: Path, boot: int) -> None:
                 for t in rows_u
                 if t["params"]["thrust_loss"] > 0
             )
-            claims = ", ".join(f"{c.effect} {c.rotor} {c.params}" for c in at_u.claims) if at_u else ""
+            claims = (
+                ", ".join(
+                    f"{c.effect} {c.rotor or ''} {c.params}"
+                    + "".join(
+                        f" (not told apart from {x['rotor']} with {x['with']}: ratio {x['ratio']:.2f})"
+                        for x in c.rotor_confounded
+                    )
+                    for c in at_u.claims
+                )
+                if at_u
+                else ""
+            )
             sh = du.shrink
             print(
                 f"  airframe {unit} alone ({len(du.fit)} fit, {len(du.heldout)} held out, reference its own "
