@@ -185,7 +185,7 @@ class VehicleParams:
             ):
                 raise ValidationError(
                     f"{w}.anemometer_mount: the preset {self.anemometer_mount!r} sets the anemometer "
-                    "positions and axes, which are given otherwise; set anemometer_mount = \"custom\" "
+                    'positions and axes, which are given otherwise; set anemometer_mount = "custom" '
                     "to give your own"
                 )
         # no rows: a vehicle without anemometers (the real-log presets; no ``anemometer`` stream)
@@ -306,6 +306,8 @@ def _extra_sections() -> dict[str, type]:
 
     entries = {**extension.extra_names(), **_stream_error_entries()}
     return {name: e.params_cls for name, e in entries.items()}
+
+
 #: vehicle fields that may be absent (their default applies)
 _VEHICLE_OPTIONAL = ("anemometer_mount", "preset")
 

@@ -700,7 +700,14 @@ def test_switches_give_exact_zero_and_one():
     )
     assert np.all(idle == 0.0)  # rotors stopped: no induced flow
     ground_only = induced_flow.induced_flow_at_points(
-        ANEMOMETERS_FLU, ROTORS_FLU, vi, np.ones(3), P.radius, 5.0, LEVEL_DOWN, downwash_on=False,
+        ANEMOMETERS_FLU,
+        ROTORS_FLU,
+        vi,
+        np.ones(3),
+        P.radius,
+        5.0,
+        LEVEL_DOWN,
+        downwash_on=False,
         airframe_on=False,
     )
     assert np.max(np.abs(ground_only)) < 1e-9  # far from the floor the ground flow is zero

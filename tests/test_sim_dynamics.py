@@ -378,9 +378,7 @@ def test_wind_off_gives_zero_wind_and_same_trajectory():
 
 
 def test_flow_effects_leave_trajectory_bit_identical(manoeuvre, gust_config):
-    no_flow = _run_manoeuvre(
-        gust_config.with_effects(downwash=False, ground_flow=False, airframe_flow=False)
-    )
+    no_flow = _run_manoeuvre(gust_config.with_effects(downwash=False, ground_flow=False, airframe_flow=False))
     assert np.array_equal(no_flow["induced_flow"], np.zeros_like(no_flow["induced_flow"]))
     assert np.array_equal(no_flow["baro_pressure_disturbance"], np.zeros(len(no_flow)))
     for key in DYNAMIC_FIELDS:

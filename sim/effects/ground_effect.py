@@ -131,12 +131,7 @@ def ground_g_core(height_over_radius, prm):  # pragma: no cover - compiled
         a1 = d2 + four_z2  # x ** 1.5 as x * sqrt(x): a square root, not a call of pow
         a2 = 2.0 * d2 + four_z2
         a3 = b2 + four_z2
-        g = (
-            g
-            + z / (a1 * math.sqrt(a1))
-            + 0.5 * z / (a2 * math.sqrt(a2))
-            + prm[3] * z / (a3 * math.sqrt(a3))
-        )
+        g = g + z / (a1 * math.sqrt(a1)) + 0.5 * z / (a2 * math.sqrt(a2)) + prm[3] * z / (a3 * math.sqrt(a3))
     return g
 
 

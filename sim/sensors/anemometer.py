@@ -121,6 +121,8 @@ M3S_PER_SLM = 1e-3 / 60.0
 
 #: rotor hubs of the testbed (FRD, m) and rotor radius (m), assets/quadrotor.toml
 _ROTORS_FRD = ((0.075, 0.075, -0.03), (-0.075, -0.075, -0.03), (0.075, -0.075, -0.03), (-0.075, 0.075, -0.03))
+
+
 @dataclass(frozen=True)
 class AnemometerParams:
     """Four SFM3000-class channels on the paper's symmetric configuration (see module docstring)."""
