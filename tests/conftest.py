@@ -185,6 +185,19 @@ def make_flight() -> Callable[..., Flight]:
     return build_flight
 
 
+def fly_crazyflie(cfg: dict | None = None, seed: int = 3, duration: float = 6.0):
+    """One manual flight of the Crazyflie preset with the ``--config`` fragment ``cfg`` (a
+    candidate's ``sim_config``), as ``aio generate --config`` flies it."""
+    from sim.dataset import GenerateConfig, fly_one
+
+    cfg = cfg or {}
+    g = GenerateConfig(
+        flights=1, duration=duration, seed=seed, plan="manual", effects=cfg.get("effects", ""),
+        vehicle=cfg.get("vehicle", {}), arena=(6.0, 6.0, 3.0), vehicle_preset="crazyflie",
+    )  # fmt: skip
+    return fly_one(g, 0)
+
+
 def crazypad_like(flight):
     """``flight`` as a CrazyPAD log holds it: motor commands, battery, and the state estimate's
     position, velocity and acceleration; no attitude quaternion, no IMU (the gap tests of the

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import crazypad_like
+from conftest import crazypad_like, fly_crazyflie
 
 from eval.gap.candidates import CANDIDATES
 from eval.gap.candidates import rotor_thrust_loss as rtl
@@ -87,17 +87,6 @@ def test_motor_chain_of_rotor_speed_and_declared_law():
     assert np.all((sig > 0.15) & (sig < 0.35))
 
 
-def _fly(cfg: dict | None = None, seed: int = 3):
-    from sim.dataset import GenerateConfig, fly_one
-
-    cfg = cfg or {}
-    g = GenerateConfig(
-        flights=1, duration=6.0, seed=seed, plan="manual", effects=cfg.get("effects", ""),
-        vehicle=cfg.get("vehicle", {}), arena=(6.0, 6.0, 3.0), vehicle_preset="crazyflie",
-    )  # fmt: skip
-    return fly_one(g, 0)
-
-
 def _fit(res, model, sigma, rotor):
     """Weighted least-squares loss of the (linear) candidate on the norm and trims, and its
     gain (the drop of the weighted residual energy)."""
@@ -118,13 +107,15 @@ def test_crazyflie_preset_loss_recovered_from_norm_and_trims():
     within 15 % and on the right rotor (the quadratic-law signature without the motor chain gave
     1.85 times the loss)."""
     f_true, rotor = 0.12, 1
-    nominal = crazypad_like(_fly())
+    nominal = crazypad_like(fly_crazyflie())
     model = fit_nominal([nominal], vehicle="crazyflie")
     assert model.input == "esc.command"
     chans = list(rtl.NORM_CHANNELS)
     ref = replay(nominal, model, chans)
     sigma = {c: float(ch.residual[ch.valid].std()) for c, ch in ref.channels.items()}
-    cut = crazypad_like(_fly(CANDIDATES["rotor_thrust_loss"].sim_config({"thrust_loss": f_true}, rotor)))
+    cut = crazypad_like(
+        fly_crazyflie(CANDIDATES["rotor_thrust_loss"].sim_config({"thrust_loss": f_true}, rotor))
+    )
     assert rtl.signature(cut) == "norm"
     res = replay(cut, model, chans)
     fits = [_fit(res, model, sigma, k) for k in range(4)]

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import crazypad_like
+from conftest import crazypad_like, fly_crazyflie
 
 from eval.gap import channels_rot as cr
 from eval.gap.diagnose import _reference_channels_only
@@ -104,17 +104,6 @@ def _as_crazypad(f: Flight) -> Flight:
     return Flight(list(crazypad_like(f).streams.values()), {**f.metadata, "vehicle_preset": "crazyflie"})
 
 
-def _fly_cf(seed: int, cfg: dict | None = None) -> Flight:
-    from sim.dataset import GenerateConfig, fly_one
-
-    cfg = cfg or {}
-    g = GenerateConfig(
-        flights=1, duration=6.0, seed=seed, plan="manual", effects=cfg.get("effects", ""),
-        vehicle=cfg.get("vehicle", {}), arena=(6.0, 6.0, 3.0), vehicle_preset="crazyflie",
-    )  # fmt: skip
-    return fly_one(g, 0)
-
-
 @pytest.mark.parametrize("bare", [True, False], ids=["trims", "moments"])
 def test_a_rotor_and_its_same_spin_partner_are_confounded_by_a_com_offset(bare):
     """A thrust loss on simulator rotor 1 is claimed on rotor 1; its diagonal partner of the same
@@ -126,8 +115,8 @@ def test_a_rotor_and_its_same_spin_partner_are_confounded_by_a_com_offset(bare):
     from eval.gap.candidates import CANDIDATES
 
     cut = CANDIDATES["rotor_thrust_loss"].sim_config({"thrust_loss": 0.15}, 1)
-    noms = [_fly_cf(s) for s in (11, 12, 13)]
-    cuts = [_fly_cf(s, cut) for s in (21, 22, 23, 24)]
+    noms = [fly_crazyflie(seed=s) for s in (11, 12, 13)]
+    cuts = [fly_crazyflie(cut, seed=s) for s in (21, 22, 23, 24)]
     if bare:
         noms, cuts = ([_as_crazypad(f) for f in fl] for fl in (noms, cuts))
     model = fit_nominal(noms, vehicle="crazyflie")

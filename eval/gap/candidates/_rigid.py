@@ -10,7 +10,14 @@ import numpy as np
 
 from flightlog import Flight
 
-from ..channels_rot import MOMENT_CHANNELS, rotor_geometry, rotor_thrusts, savgol
+from ..channels_rot import (
+    MOMENT_CHANNELS,
+    TRIM_CHANNELS,
+    rotor_geometry,
+    rotor_thrusts,
+    savgol,
+    trim_patterns,
+)
 from ..channels_rot import _needs as _needs_moment
 from ..phases import segment_phases
 from ..replay import _needs_force
@@ -39,6 +46,32 @@ def zero_floor(flight: Flight, t: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 def moment_channels(m: np.ndarray) -> dict[str, np.ndarray]:
     return {name: m[:, i] for i, name in enumerate(MOMENT_CHANNELS)}
+
+
+#: a sample's trim change is zero where a rotor's input is below this fraction of the mean: the
+#: quasi-static trim holds only with every rotor carrying load (spin-up, a mixer's floor at takeoff)
+SHARE_FLOOR = 0.25
+
+
+def loaded(u: np.ndarray) -> np.ndarray:
+    """The samples (n,) where every rotor's input ``u`` (n, 4) carries load (:data:`SHARE_FLOOR`)."""
+    return np.all(u > SHARE_FLOOR * np.mean(u, axis=1, keepdims=True), axis=1) & np.all(u > 0, axis=1)
+
+
+def trim_change(
+    flight: Flight, model: Any, t: np.ndarray, u: np.ndarray, e: np.ndarray
+) -> dict[str, np.ndarray]:
+    """The trims' change (``trim_roll/pitch/yaw``, :mod:`eval.gap.channels_rot`) on ``t`` for the
+    relative input changes ``e`` (n, 4) of the inputs ``u`` (n, 4), simulator rotor order: the
+    shares move by ``s_i (e_i - sum_j s_j e_j)`` (first order), mapped through the trims' patterns;
+    zero on the floor and where a rotor carries no load."""
+    ok = loaded(u)
+    us = np.where(ok[:, None], u, 1.0)
+    s = us / us.sum(axis=1, keepdims=True)
+    ds = s * (e - np.sum(s * e, axis=1, keepdims=True))
+    ds = np.where((ok & airborne(flight, t))[:, None], ds, 0.0)
+    dtrim = ds @ trim_patterns(geometry(model)).T
+    return {c: dtrim[:, i] for i, c in enumerate(TRIM_CHANNELS)}
 
 
 def smooth_moment(t: np.ndarray, m: np.ndarray) -> np.ndarray:

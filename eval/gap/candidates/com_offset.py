@@ -64,7 +64,7 @@ def _needs(flight: Flight) -> str | None:
 
 def trim_delta(flight: Flight, model: Any, t: np.ndarray, dx: float, dy: float) -> dict[str, np.ndarray]:
     """The trims' change (signature B, module docstring) on ``t`` for an offset ``(dx, dy)``."""
-    from .rotor_thrust_loss import SHARE_FLOOR, motor_chain, rotor_inputs
+    from .rotor_thrust_loss import motor_chain, rotor_inputs
 
     g = _rigid.geometry(model)
     thr = _rigid.thrusts(flight, model, t)
@@ -73,18 +73,10 @@ def trim_delta(flight: Flight, model: Any, t: np.ndarray, dx: float, dy: float) 
     pos = g.positions
     a0 = np.stack([np.ones(4), -pos[:, 1], pos[:, 0], g.spin * g.torque_ratio])
     total = thr.sum(axis=1)
-    rhs = np.stack([np.zeros_like(total), -dy * total, dx * total, np.zeros_like(total)], axis=1)
-    dthr = np.linalg.solve(a0, rhs.T).T
-    ok = np.all(u > SHARE_FLOOR * np.mean(u, axis=1, keepdims=True), axis=1) & np.all(thr > 0, axis=1)
-    e = np.where(ok[:, None], dthr / np.where(thr > 0, thr, 1.0), 0.0) / np.broadcast_to(
-        np.asarray(p, float), thr.shape
-    )
-    us = np.where(ok[:, None], u, 1.0)
-    s = us / us.sum(axis=1, keepdims=True)
-    ds = s * (e - np.sum(s * e, axis=1, keepdims=True))
-    ds = np.where((ok & _rigid.airborne(flight, t))[:, None], ds, 0.0)
-    dtrim = ds @ cr.trim_patterns(g).T
-    return {c: dtrim[:, i] for i, c in enumerate(cr.TRIM_CHANNELS)}
+    zero = np.zeros_like(total)
+    dthr = np.linalg.solve(a0, np.stack([zero, -dy * total, dx * total, zero])).T
+    rel = np.where(thr > 0, dthr / np.where(thr > 0, thr, 1.0), 0.0)
+    return _rigid.trim_change(flight, model, t, u, rel / np.broadcast_to(np.asarray(p, float), thr.shape))
 
 
 def _delta(flight: Flight, model: Any, t: np.ndarray, theta: Mapping[str, float], rotor: int | None):

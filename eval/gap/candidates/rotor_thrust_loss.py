@@ -309,10 +309,6 @@ def per_input_losses(sigma: np.ndarray, f: float) -> tuple[np.ndarray, np.ndarra
     return f * pt / F_REF, f * pq / F_REF
 
 
-#: a sample's trim-share delta is zero where a rotor's input is below this fraction of the mean
-SHARE_FLOOR = 0.25
-
-
 def share_coefficients(geometry: cr.RotorGeometry, rotor: int) -> np.ndarray:
     """``kappa s_k w_i`` (4,), ``w = A_0^-1 e_yaw`` from the preset's geometry: the thrust pattern
     of a unit yaw moment times rotor ``k``'s torque arm (module docstring, signature B; ``s_i s_k /
@@ -347,18 +343,12 @@ def share_delta(
     for the nominal model's quadratic law; module docstring, signature B)."""
     g = _rigid.geometry(model)
     u = rotor_inputs(flight, model, t)  # simulator rotor order
-    # a rotor near zero input (spin-up, a mixer's floor at takeoff) makes the ratio (u_k / u_i)^2
-    # meaningless: the quasi-static trim holds only with every rotor carrying load
-    ok = np.all(u > SHARE_FLOOR * np.mean(u, axis=1, keepdims=True), axis=1) & np.all(u > 0, axis=1)
+    ok = _rigid.loaded(u)
     us = np.where(ok[:, None], u, 1.0)
     fb = (phi_q - phi_t)[:, None] * share_coefficients(g, rotor)[None, :] * (us[:, [rotor]] / us) ** 2
     fb[:, rotor] += phi_t
-    fb = fb / np.broadcast_to(np.asarray(p, float), fb.shape)  # d ln u_i = -f b_i / p_i
-    s = us / us.sum(axis=1, keepdims=True)
-    ds = s * (fb - np.sum(s * fb, axis=1, keepdims=True))  # simulator rotor order
-    ds = np.where((ok & _rigid.airborne(flight, t))[:, None], ds, 0.0)
-    dtrim = ds @ cr.trim_patterns(g).T  # the trims of the share change (linear)
-    return {c: dtrim[:, i] for i, c in enumerate(SHARE_CHANNELS)}
+    e = fb / np.broadcast_to(np.asarray(p, float), fb.shape)  # d ln u_i = -f b_i / p_i
+    return _rigid.trim_change(flight, model, t, u, e)
 
 
 def _delta(flight: Flight, model: Any, t: np.ndarray, theta: Mapping[str, float], rotor: int | None):
