@@ -95,9 +95,9 @@ Other channels
   Where the fit flights name their airframes (``metadata["airframe"]``: CrazyPAD's two
   Crazyflies) and there are two or more, each airframe's own mean shares are its nominal
   (:attr:`NominalModel.motor_share_by_airframe`): a sound vehicle's trim is its own (rotor and
-  propeller spread, the battery's seat), CrazyPAD's differing between its two by 0.02-0.04 of a
-  share, several times a 1 mm tip cut's change; a flight of another airframe takes the pooled
-  shares.
+  propeller spread, the battery's seat), CrazyPAD's two differing by up to 0.026 in a share
+  (0.039 in the yaw trim, :mod:`eval.gap.channels_rot`), as much as a 1 mm tip cut changes it;
+  a flight of another airframe takes the pooled shares.
 * ``imu_kinematic_x/y/z`` (m/s^2 FRD): ``imu.accel`` against ``R^T (a_mocap - g)``; the part of the
   accelerometer no rigid-body motion explains (vibration, turbulence, sensor errors). ``a_mocap``
   is :func:`acceleration_ned`: the mocap's acceleration, else the derivative of its velocity,
