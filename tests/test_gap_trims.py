@@ -131,3 +131,26 @@ def test_a_rotor_and_its_same_spin_partner_are_confounded_by_a_com_offset(bare):
     conf = {x["rotor"]: x for x in c.rotor_confounded}
     assert set(conf) == {"m1"} and conf["m1"]["with"] == "com_offset" and conf["m1"]["ratio"] >= JOINT_TIE
     assert "rotor_confounded" in c.to_summary(extra=True) and "rotor_confounded" not in c.to_summary()
+
+
+def test_thrust_norm_from_a_controller_log_accelerometer():
+    """A log with only the mocap position and the controller's body-z accelerometer (CrazyPAD's
+    controller files) measures |f| from that accelerometer, not from the position's second
+    derivative; with a mocap velocity the velocity's derivative is taken, as before."""
+    from eval.gap.replay import measured_specific_force_norm
+
+    t = np.arange(0.0, 2.0, 0.01)
+    pos = np.stack([np.sin(t), 0 * t, -1.0 + 0 * t], axis=1)
+    acc_z = -9.81 - 0.5 * np.cos(3 * t)
+    mocap = Stream("mocap", t, {"position": pos}, {"position": "m"})
+    ctrl = Stream("controller", t, {"accel_z": acc_z}, {"accel_z": "m/s^2"})
+    tt, f = measured_specific_force_norm(Flight([mocap, ctrl], {}))
+    assert np.allclose(tt, t) and np.allclose(f, np.abs(acc_z))
+    vel = Stream(
+        "mocap",
+        t,
+        {"position": pos, "velocity": np.gradient(pos, t, axis=0)},
+        {"position": "m", "velocity": "m/s"},
+    )
+    _, f2 = measured_specific_force_norm(Flight([vel, ctrl], {}))
+    assert not np.allclose(f2, np.abs(acc_z)) and abs(np.median(f2) - 9.81) < 0.2
