@@ -48,6 +48,14 @@ def moment_channels(m: np.ndarray) -> dict[str, np.ndarray]:
     return {name: m[:, i] for i, name in enumerate(MOMENT_CHANNELS)}
 
 
+def load_map(g) -> np.ndarray:
+    """``A_0`` (4, 4): the rotor thrusts (simulator order) to the net load of the preset's
+    geometry ``g`` (rows: total thrust, roll ``-sum T_i r_i,y``, pitch ``sum T_i r_i,x``, yaw
+    ``sum s_i kappa T_i``; :mod:`eval.gap.candidates.rotor_thrust_loss`, signature B)."""
+    p = g.positions
+    return np.stack([np.ones(4), -p[:, 1], p[:, 0], g.spin * g.torque_ratio])
+
+
 #: a sample's trim change is zero where a rotor's input is below this fraction of the mean: the
 #: quasi-static trim holds only with every rotor carrying load (spin-up, a mixer's floor at takeoff)
 SHARE_FLOOR = 0.25

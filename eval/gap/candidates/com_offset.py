@@ -46,6 +46,7 @@ import numpy as np
 from flightlog import Flight
 
 from .. import channels_rot as cr
+from ..replay import CHANNELS as CHANNELS_BY_NAME
 from . import _rigid
 from .base import Candidate, ParamSpec, register_candidate
 
@@ -55,11 +56,13 @@ MOMENT_CHANNELS = ("moment_x", "moment_y")
 CHANNELS = MOMENT_CHANNELS + cr.TRIM_CHANNELS
 
 
+def _needs_trims(flight: Flight) -> str | None:
+    return CHANNELS_BY_NAME["trim_yaw"].needs(flight)
+
+
 def _needs(flight: Flight) -> str | None:
-    a = _rigid.needs_moment(flight)
-    if a is None or cr.CHANNELS["trim_yaw"].needs(flight) is None:
-        return None
-    return f"{a}; and for the trims: {cr.CHANNELS['trim_yaw'].needs(flight)}"
+    a, b = _rigid.needs_moment(flight), _needs_trims(flight)
+    return None if a is None or b is None else f"{a}; and for the trims: {b}"
 
 
 def trim_delta(flight: Flight, model: Any, t: np.ndarray, dx: float, dy: float) -> dict[str, np.ndarray]:
@@ -70,11 +73,9 @@ def trim_delta(flight: Flight, model: Any, t: np.ndarray, dx: float, dy: float) 
     thr = _rigid.thrusts(flight, model, t)
     u = rotor_inputs(flight, model, t)
     _, p = motor_chain(flight, model, thr, u)
-    pos = g.positions
-    a0 = np.stack([np.ones(4), -pos[:, 1], pos[:, 0], g.spin * g.torque_ratio])
     total = thr.sum(axis=1)
     zero = np.zeros_like(total)
-    dthr = np.linalg.solve(a0, np.stack([zero, -dy * total, dx * total, zero])).T
+    dthr = np.linalg.solve(_rigid.load_map(g), np.stack([zero, -dy * total, dx * total, zero])).T
     rel = np.where(thr > 0, dthr / np.where(thr > 0, thr, 1.0), 0.0)
     return _rigid.trim_change(flight, model, t, u, rel / np.broadcast_to(np.asarray(p, float), thr.shape))
 
@@ -89,7 +90,7 @@ def _delta(flight: Flight, model: Any, t: np.ndarray, theta: Mapping[str, float]
         air = _rigid.airborne(flight, t)
         m = np.where(air[:, None], dm, 0.0)
         out.update({"moment_x": m[:, 0], "moment_y": m[:, 1]})
-    if cr.CHANNELS["trim_yaw"].needs(flight) is None:
+    if _needs_trims(flight) is None:
         out.update(trim_delta(flight, model, t, dx, dy))
     return out
 

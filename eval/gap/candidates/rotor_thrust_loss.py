@@ -313,10 +313,8 @@ def share_coefficients(geometry: cr.RotorGeometry, rotor: int) -> np.ndarray:
     """``kappa s_k w_i`` (4,), ``w = A_0^-1 e_yaw`` from the preset's geometry: the thrust pattern
     of a unit yaw moment times rotor ``k``'s torque arm (module docstring, signature B; ``s_i s_k /
     4`` for a symmetric X quad)."""
-    p, s, kappa = geometry.positions, geometry.spin, geometry.torque_ratio
-    a0 = np.stack([np.ones(4), -p[:, 1], p[:, 0], s * kappa])
-    w = np.linalg.solve(a0, np.array([0.0, 0.0, 0.0, 1.0]))
-    return kappa * s[rotor] * w
+    w = np.linalg.solve(_rigid.load_map(geometry), np.array([0.0, 0.0, 0.0, 1.0]))
+    return geometry.torque_ratio * geometry.spin[rotor] * w
 
 
 def rotor_inputs(flight: Flight, model: Any, t: np.ndarray) -> np.ndarray:
